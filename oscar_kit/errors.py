@@ -1,0 +1,128 @@
+"""Exceptions raised by oscar_kit.
+
+Every exception derives from :class:`OscarError`. Each failure has its own subclass, its message
+says what was wrong and what is valid, and the offending values are kept on the exception.
+Subclasses also derive from the matching built-in (``ValueError``, ``KeyError``, ...) so generic
+handlers keep working.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+
+class OscarError(Exception):
+    """Base class of every oscar_kit exception."""
+
+
+class InvalidConfiguration(OscarError, ValueError):
+    """A joint configuration has the wrong shape, is not finite, or is out of range."""
+
+
+class URDFError(OscarError, ValueError):
+    """A URDF file is missing, unreadable, or does not describe a usable arm."""
+
+    def __init__(self, message: str, path: object = None) -> None:
+        super().__init__(message)
+        self.path = path
+
+
+class UnknownName(OscarError, KeyError):
+    """A name (frame, link, joint, mode, baseline, ...) is not one of the valid choices."""
+
+    def __init__(self, kind: str, name: object, valid: Iterable[object]) -> None:
+        self.kind = kind
+        self.name = name
+        self.valid: tuple[object, ...] = tuple(valid)
+        choices = ", ".join(repr(v) for v in self.valid)
+        super().__init__(f"unknown {kind} {name!r}; valid {kind}s are: {choices}")
+
+    def __str__(self) -> str:  # KeyError would otherwise quote the whole message
+        return str(self.args[0])
+
+
+class UnknownFrame(UnknownName):
+    """A frame or link name does not exist in the robot model."""
+
+    def __init__(self, name: object, valid: Iterable[object]) -> None:
+        super().__init__("frame", name, valid)
+
+
+class UnknownMode(UnknownName):
+    """A collision mode other than ``"hand"`` or ``"full_arm"``."""
+
+    def __init__(self, name: object, valid: Iterable[object]) -> None:
+        super().__init__("mode", name, valid)
+
+
+class InvalidMesh(OscarError, ValueError):
+    """An obstacle mesh is empty, not watertight, or otherwise not a solid."""
+
+
+class IndexOutOfRange(OscarError, IndexError):
+    """An index (placement, target, ...) is outside its valid range."""
+
+    def __init__(self, kind: str, index: object, size: int) -> None:
+        self.kind = kind
+        self.index = index
+        self.size = size
+        super().__init__(f"{kind} index {index!r} is out of range; valid indices are 0..{size - 1}")
+
+
+class InvalidPlacement(IndexOutOfRange):
+    """A paper placement index outside ``range(12)``."""
+
+    def __init__(self, index: object, size: int) -> None:
+        super().__init__("placement", index, size)
+
+
+class InvalidTarget(IndexOutOfRange):
+    """A target index outside the target set."""
+
+    def __init__(self, index: object, size: int) -> None:
+        super().__init__("target", index, size)
+
+
+class InvalidArgument(OscarError, ValueError):
+    """A parameter has an invalid value (its message names the valid range)."""
+
+
+class ControllerError(OscarError, ValueError):
+    """A controller returned an action of the wrong shape or with non-finite values."""
+
+    def __init__(self, message: str, action: object = None) -> None:
+        super().__init__(message)
+        self.action = action
+
+
+class FileFormatError(OscarError, ValueError):
+    """A saved file (network, episode, checkpoint) is missing fields or from another version."""
+
+
+class DependencyNotInstalled(OscarError, ImportError):
+    """An optional dependency is missing; the message says what to install."""
+
+
+def check_choice(kind: str, value: object, valid: Sequence[object]) -> None:
+    """Raise :class:`UnknownName` unless ``value`` is one of ``valid``."""
+    if value not in valid:
+        raise UnknownName(kind, value, valid)
+
+
+__all__ = [
+    "ControllerError",
+    "DependencyNotInstalled",
+    "FileFormatError",
+    "IndexOutOfRange",
+    "InvalidArgument",
+    "InvalidConfiguration",
+    "InvalidMesh",
+    "InvalidPlacement",
+    "InvalidTarget",
+    "OscarError",
+    "URDFError",
+    "UnknownFrame",
+    "UnknownMode",
+    "UnknownName",
+    "check_choice",
+]

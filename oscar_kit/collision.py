@@ -30,7 +30,7 @@ import numpy.typing as npt
 import pinocchio as pin
 import trimesh
 
-from oscar_kit.errors import URDFError, UnknownMode
+from oscar_kit.errors import UnknownMode, URDFError
 from oscar_kit.robot import LinkShape, Oscar6
 from oscar_kit.scene import Obstacle, Scene
 from oscar_kit.sensors import ProximitySensors
@@ -41,11 +41,11 @@ MODES: tuple[Mode, ...] = ("hand", "full_arm")
 ContactKind = Literal["obstacle", "floor", "self"]
 
 
-def check_mode(mode: object) -> Mode:
+def check_mode(mode: str) -> Mode:
     """Return ``mode`` if it is a valid collision mode, else raise :class:`UnknownMode`."""
     if mode not in MODES:
         raise UnknownMode(mode, MODES)
-    return mode  # type: ignore[return-value]
+    return mode
 
 
 @dataclass(frozen=True)
@@ -95,6 +95,8 @@ class Clearance:
     Attributes:
         distance_m: Signed distance [m]; negative when penetrating (the penetration depth for
             primitive obstacles and the floor; for mesh obstacles only the sign is meaningful).
+            Obstacle distances come from FCL's GJK and are accurate to about 1e-4 m; collision
+            decisions (:meth:`CollisionChecker.in_collision`) use exact primitive tests.
         body: The arm link of the closest pair (``""`` when there is nothing to measure).
         other: The obstacle name or ``"floor"``.
     """
@@ -111,9 +113,14 @@ def _fcl_geometry(shape: LinkShape) -> fcl.CollisionGeometry:
         return fcl.Cylinder(shape.size[0], shape.size[1])
     if shape.kind == "box":
         return fcl.Box(*shape.size)
-    mesh = trimesh.load(shape.filename, force="mesh")
-    mesh.apply_scale(shape.size)
-    return _bvh(np.asarray(mesh.vertices), np.asarray(mesh.faces))
+    vertices, faces = _load_mesh(shape)
+    return _bvh(vertices, faces)
+
+
+def _load_mesh(shape: LinkShape) -> tuple[FloatArray, npt.NDArray[np.int64]]:
+    """Vertices (scaled) and faces of a link's mesh file."""
+    mesh = trimesh.load_mesh(shape.filename)
+    return np.asarray(mesh.vertices) * np.asarray(shape.size), np.asarray(mesh.faces)
 
 
 def _bvh(vertices: FloatArray, faces: npt.NDArray[np.int64]) -> fcl.BVHModel:
@@ -131,8 +138,7 @@ def _bounding_radius(shape: LinkShape) -> float:
         return math.hypot(shape.size[0], 0.5 * shape.size[1])
     if shape.kind == "box":
         return 0.5 * math.sqrt(sum(s * s for s in shape.size))
-    mesh = trimesh.load(shape.filename, force="mesh")
-    return float(np.max(np.linalg.norm(np.asarray(mesh.vertices) * shape.size, axis=1)))
+    return float(np.max(np.linalg.norm(_load_mesh(shape)[0], axis=1)))
 
 
 class _Body:
@@ -149,8 +155,7 @@ class _Body:
         self.rotation: FloatArray = np.eye(3)
         self.translation: FloatArray = np.zeros(3)
         if shape.kind == "mesh":
-            mesh = trimesh.load(shape.filename, force="mesh")
-            self.vertices = np.asarray(mesh.vertices) * shape.size
+            self.vertices = _load_mesh(shape)[0]
 
     def place(self, placement: pin.SE3) -> None:
         world = placement * self.local
@@ -160,7 +165,12 @@ class _Body:
 
     def lowest_z(self) -> float:
         """Height of the lowest point of the shape in its current pose [m]."""
-        kind, size, r_z, t_z = self.shape.kind, self.shape.size, self.rotation[2], self.translation[2]
+        kind, size, r_z, t_z = (
+            self.shape.kind,
+            self.shape.size,
+            self.rotation[2],
+            self.translation[2],
+        )
         if kind == "sphere":
             return float(t_z - size[0])
         if kind == "cylinder":
@@ -173,17 +183,35 @@ class _Body:
 
 
 class _ObstacleBody:
+    """An obstacle as an FCL solid: a box primitive, a convex polytope, or a surface mesh.
+
+    FCL treats a ``BVHModel`` as a surface, so for a non-convex obstacle a link wholly inside
+    it touches no triangle; :meth:`CollisionChecker` then tests the link's centre for
+    containment (trimesh). A non-convex obstacle wholly inside one link is not detected.
+    """
+
     def __init__(self, obstacle: Obstacle) -> None:
         self.name = obstacle.name
+        self.mesh: trimesh.Trimesh | None = None
+        mesh = obstacle.mesh
         if obstacle.pose is not None and obstacle.extents is not None:
             geometry = fcl.Box(*obstacle.extents)
             transform = fcl.Transform(obstacle.pose[:3, :3], obstacle.pose[:3, 3])
+        elif obstacle.kind == "convex":
+            faces = np.asarray(mesh.faces)
+            polygons = np.column_stack([np.full(len(faces), 3), faces]).ravel()
+            geometry = fcl.Convex(np.asarray(mesh.vertices), len(faces), polygons)
+            transform = fcl.Transform()
         else:
-            mesh = obstacle.mesh
             geometry = _bvh(np.asarray(mesh.vertices), np.asarray(mesh.faces))
             transform = fcl.Transform()
+            self.mesh = mesh
         self.obj = fcl.CollisionObject(geometry, transform)
         self.lo, self.hi = obstacle.bounds
+
+    def encloses(self, point: FloatArray) -> bool:
+        """Whether ``point`` is inside a (non-convex) mesh obstacle."""
+        return self.mesh is not None and bool(self.mesh.contains(point[None])[0])
 
     def may_touch(self, center: FloatArray, radius: float) -> bool:
         """Conservative test of a bounding sphere against this obstacle's bounding box."""
@@ -266,8 +294,8 @@ class CollisionChecker:
                         return found
         for body in self.bodies:
             for obstacle in self.obstacles:
-                if obstacle.may_touch(body.translation, body.radius) and self._collide(
-                    body.obj, obstacle.obj
+                if obstacle.may_touch(body.translation, body.radius) and (
+                    self._collide(body.obj, obstacle.obj) or obstacle.encloses(body.translation)
                 ):
                     found.append(Contact(body.link, obstacle.name, "obstacle"))
                     if first_only:

@@ -66,6 +66,40 @@ def _as_readonly(a: npt.ArrayLike) -> FloatArray:
     return arr
 
 
+def _rgba(
+    element: object, materials: dict[str, object]
+) -> tuple[float, float, float, float] | None:
+    material = getattr(element, "material", None)
+    if material is None:
+        return None
+    color = material.color
+    if color is None and material.name in materials:
+        color = getattr(materials[material.name], "color", None)
+    if color is None or color.rgba is None:
+        return None
+    r, g, b, a = (float(c) for c in color.rgba)
+    return (r, g, b, a)
+
+
+def _geometry(geometry: object, base_dir: Path) -> tuple[ShapeKind, tuple[float, ...], str | None]:
+    """Kind, size and resolved mesh file of one URDF geometry element."""
+    sphere = getattr(geometry, "sphere", None)
+    cylinder = getattr(geometry, "cylinder", None)
+    box = getattr(geometry, "box", None)
+    mesh = getattr(geometry, "mesh", None)
+    if sphere is not None:
+        return "sphere", (float(sphere.radius),), None
+    if cylinder is not None:
+        return "cylinder", (float(cylinder.radius), float(cylinder.length)), None
+    if box is not None:
+        return "box", tuple(float(s) for s in box.size), None
+    if mesh is not None:
+        scale = np.broadcast_to(1.0 if mesh.scale is None else mesh.scale, 3)
+        filename = str(mesh.filename).removeprefix("file://")
+        return "mesh", tuple(float(s) for s in scale), str((base_dir / filename).resolve())
+    raise ValueError("no supported geometry (valid: sphere, cylinder, box, mesh)")
+
+
 def _shapes_from_urdf(
     urdf: yourdfpy.URDF, base_dir: Path, which: Literal["collision", "visual"]
 ) -> tuple[LinkShape, ...]:
@@ -74,38 +108,13 @@ def _shapes_from_urdf(
     for link in urdf.robot.links:
         elements = link.collisions if which == "collision" else link.visuals
         for element in elements:
-            geometry = element.geometry
             origin = _as_readonly(np.eye(4) if element.origin is None else element.origin)
-            rgba = None
-            material = getattr(element, "material", None)
-            if material is not None:
-                color = material.color
-                if color is None and material.name in materials:
-                    color = materials[material.name].color
-                if color is not None and color.rgba is not None:
-                    rgba = tuple(float(c) for c in color.rgba)
-            if geometry.sphere is not None:
-                shapes.append(
-                    LinkShape(link.name, "sphere", (float(geometry.sphere.radius),), origin, None, rgba)  # type: ignore[arg-type]
-                )
-            elif geometry.cylinder is not None:
-                size = (float(geometry.cylinder.radius), float(geometry.cylinder.length))
-                shapes.append(LinkShape(link.name, "cylinder", size, origin, None, rgba))  # type: ignore[arg-type]
-            elif geometry.box is not None:
-                size = tuple(float(s) for s in geometry.box.size)
-                shapes.append(LinkShape(link.name, "box", size, origin, None, rgba))  # type: ignore[arg-type]
-            elif geometry.mesh is not None:
-                scale = geometry.mesh.scale
-                size = (1.0, 1.0, 1.0) if scale is None else tuple(float(s) for s in np.broadcast_to(scale, 3))
-                filename = geometry.mesh.filename.removeprefix("file://")
-                resolved = str((base_dir / filename).resolve())
-                shapes.append(LinkShape(link.name, "mesh", size, origin, resolved, rgba))  # type: ignore[arg-type]
-            else:
-                raise URDFError(
-                    f"link {link.name!r} has a {which} element with no supported geometry "
-                    "(valid: sphere, cylinder, box, mesh)",
-                    base_dir,
-                )
+            try:
+                kind, size, filename = _geometry(element.geometry, base_dir)
+            except ValueError as exc:
+                raise URDFError(f"link {link.name!r}, {which} element: {exc}", base_dir) from exc
+            rgba = _rgba(element, materials)
+            shapes.append(LinkShape(link.name, kind, size, origin, filename, rgba))
     return tuple(shapes)
 
 
@@ -131,7 +140,9 @@ class Oscar6:
     ) -> None:
         path = default_urdf_path() if urdf_path is None else Path(urdf_path)
         if not path.is_file():
-            raise URDFError(f"URDF file not found: {str(path)!r} (pass an existing .urdf file)", path)
+            raise URDFError(
+                f"URDF file not found: {str(path)!r} (pass an existing .urdf file)", path
+            )
         self.urdf_path = path.resolve()
         try:
             self.model: pin.Model = pin.buildModelFromUrdf(str(self.urdf_path))
@@ -204,7 +215,8 @@ class Oscar6:
             arr = np.asarray(q, dtype=np.float64)
         except (TypeError, ValueError) as exc:
             raise InvalidConfiguration(
-                f"q must be {self.nq} numbers (joints {', '.join(self.joint_names)}) in rad; got {q!r}"
+                f"q must be {self.nq} numbers [rad] (joints {', '.join(self.joint_names)}); "
+                f"got {q!r}"
             ) from exc
         if arr.shape != (self.nq,):
             raise InvalidConfiguration(
@@ -222,7 +234,8 @@ class Oscar6:
         if values.shape != (len(self.controlled),) or not np.all(np.isfinite(values)):
             raise InvalidConfiguration(
                 f"controlled-joint values must be {len(self.controlled)} finite numbers "
-                f"(joints {', '.join(self.joint_names[i] for i in self.controlled)}); got {q_controlled!r}"
+                f"(joints {', '.join(self.joint_names[i] for i in self.controlled)}); "
+                f"got {q_controlled!r}"
             )
         q = self.neutral() if base is None else self.validate_q(base).copy()
         q[list(self.controlled)] = values
@@ -249,15 +262,17 @@ class Oscar6:
                 for i, n in enumerate(self.joint_names)
                 if n in bad
             )
-            raise InvalidConfiguration(f"joints outside their limits ({ranges}): q = {arr.tolist()}")
+            raise InvalidConfiguration(
+                f"joints outside their limits ({ranges}): q = {arr.tolist()}"
+            )
         return arr
 
     # ------------------------------------------------------------------ kinematics
     def update(self, q: npt.ArrayLike) -> FloatArray:
         """Refresh all joint and frame placements for ``q``; return the stored (read-only) q."""
-        if self._q is not None and isinstance(q, np.ndarray) and q.shape == self._q.shape:
-            if np.array_equal(q, self._q):
-                return self._q
+        cached = self._q
+        if cached is not None and isinstance(q, np.ndarray) and np.array_equal(q, cached):
+            return cached
         arr = self.validate_q(q).copy()
         pin.framesForwardKinematics(self.model, self.data, arr)
         arr.setflags(write=False)
@@ -308,9 +323,8 @@ class Oscar6:
         lines = [f"{self.name}: {self.nq} joints, URDF {self.urdf_path}"]
         for i, name in enumerate(self.joint_names):
             tag = " (controlled)" if i in self.controlled else ""
-            lines.append(
-                f"  {name:8s} {math.degrees(self.lower[i]):7.1f} .. {math.degrees(self.upper[i]):6.1f} deg{tag}"
-            )
+            lo, hi = math.degrees(self.lower[i]), math.degrees(self.upper[i])
+            lines.append(f"  {name:8s} {lo:7.1f} .. {hi:6.1f} deg{tag}")
         hand0 = self.hand_position(self.neutral())
         lines.append(f"  hand frame {self.hand_frame!r} at q=0: {np.round(hand0, 4).tolist()} m")
         for shape in self.collision_shapes:

@@ -187,7 +187,7 @@ def _placement_index(k: object) -> int:
     if isinstance(k, bool):
         raise InvalidPlacement(k, N_PAPER_PLACEMENTS)
     try:
-        index = operator.index(k)  # type: ignore[call-overload]
+        index = operator.index(k)  # type: ignore[arg-type]
     except TypeError:
         raise InvalidPlacement(k, N_PAPER_PLACEMENTS) from None
     if not 0 <= index < N_PAPER_PLACEMENTS:
@@ -229,7 +229,8 @@ class Scene:
         self.placement = placement
 
     def __repr__(self) -> str:
-        return f"Scene({self.name!r}, obstacles={[o.name for o in self.obstacles]}, floor={self.floor})"
+        names = [o.name for o in self.obstacles]
+        return f"Scene({self.name!r}, obstacles={names}, floor={self.floor})"
 
 
 def paper_scene(k: int) -> Scene:

@@ -108,14 +108,20 @@ class ProximitySensors:
         self.range_m = float(range_m)
         # Rounded so that a clear sensor reads exactly 10.0 cm, not 0.1 * 100 = 10.000000000000002.
         self.range_cm = round(self.range_m * 100.0, 9)
-        self._boxes = [(o.pose, o.extents) for o in scene.obstacles if o.pose is not None]
+        self._boxes = [
+            (o.pose, o.extents)
+            for o in scene.obstacles
+            if o.pose is not None and o.extents is not None
+        ]
         self._meshes = [o for o in scene.obstacles if o.pose is None]
 
     def distances_m(self, hand_position: npt.ArrayLike) -> FloatArray:
         """Uncapped distances [m] along the six rays (``inf`` when a ray meets nothing)."""
         p = np.asarray(hand_position, dtype=np.float64)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise InvalidArgument(f"hand_position must be 3 finite numbers [m], got {hand_position!r}")
+            raise InvalidArgument(
+                f"hand_position must be 3 finite numbers [m], got {hand_position!r}"
+            )
         origins = p + self.hand_radius_m * SENSOR_DIRECTIONS
         best = np.full(len(SENSOR_DIRECTIONS), np.inf)
         if self.scene.floor:

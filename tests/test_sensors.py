@@ -1,0 +1,121 @@
+"""Proximity sensors: closed-form cases and trimesh's triangle ray casting as reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import oscar_kit as ok
+from oscar_kit.errors import InvalidArgument
+from oscar_kit.sensors import SENSOR_DIRECTIONS, ProximitySensors
+
+from .conftest import random_configurations
+
+
+def _trimesh_reference_cm(scene: ok.Scene, p: np.ndarray, radius: float = 0.05) -> np.ndarray:
+    """First hit of each ray against the obstacles' triangles and the floor, capped at 10 cm."""
+    origins = p + radius * SENSOR_DIRECTIONS
+    best = np.full(6, np.inf)
+    for obstacle in scene.obstacles:
+        mesh = trimesh.Trimesh(obstacle.mesh.vertices, obstacle.mesh.faces)  # plain mesh copy
+        locs, idx, _ = mesh.ray.intersects_location(origins, SENSOR_DIRECTIONS, multiple_hits=True)
+        for loc, i in zip(locs, idx, strict=True):
+            t = float(np.dot(loc - origins[i], SENSOR_DIRECTIONS[i]))
+            if t >= 0:
+                best[i] = min(best[i], t)
+        best[mesh.contains(origins)] = 0.0
+    if scene.floor:
+        best[5] = min(best[5], max(origins[5, 2], 0.0))
+    return np.minimum(best * 100.0, 10.0)
+
+
+def test_clear_reads_exactly_ten(robot) -> None:
+    checker = ok.CollisionChecker(robot, ok.paper_scene(0), mode="hand")
+    reading = checker.proximity_cm(robot.neutral())  # hand 1.84 m up, far from everything
+    assert reading.tolist() == [10.0] * 6
+    assert reading.dtype == np.float64
+
+
+def test_closed_form_box_and_floor() -> None:
+    scene = ok.Scene([ok.box([0.5, 0.0, 0.35], [0.3, 0.3, 0.3])], floor=True)
+    sensors = ProximitySensors(scene)
+    # Hand 4 cm in front of the box's -x face (x = 0.35), at box mid-height: front sensor.
+    p = np.array([0.35 - 0.05 - 0.04, 0.0, 0.35])
+    np.testing.assert_allclose(sensors.read_cm(p), [10, 4, 10, 10, 10, 10], atol=1e-12)
+    # Hand 3 cm above the box top (z = 0.5): below sensor.
+    p = np.array([0.5, 0.0, 0.5 + 0.05 + 0.03])
+    np.testing.assert_allclose(sensors.read_cm(p), [10, 10, 10, 10, 10, 3], atol=1e-12)
+    # Hand 7 cm above the floor, away from the box: below sensor sees the floor.
+    p = np.array([-0.5, 0.0, 0.05 + 0.07])
+    np.testing.assert_allclose(sensors.read_cm(p), [10, 10, 10, 10, 10, 7], atol=1e-12)
+    # Exactly at range and just beyond.
+    p = np.array([-0.5, 0.0, 0.05 + 0.10])
+    assert sensors.read_cm(p)[5] == 10.0
+    # The sensor origin inside the box reads 0; a ray grazing a face reads its distance.
+    p = np.array([0.5, 0.0, 0.5])
+    assert sensors.read_cm(p)[5] == 0.0
+    p = np.array([0.5, 0.15 + 0.05 + 0.02, 0.499])  # 1 mm below the top face, 2 cm to its side
+    assert sensors.read_cm(p)[2] == pytest.approx(2.0, abs=1e-12)
+
+
+def test_rotated_box_closed_form() -> None:
+    # A 45-degree-yawed cube: its corner points at the hand along +x.
+    half_diag = 0.15 * np.sqrt(2)
+    scene = ok.Scene([ok.box([1.0, 0.0, 0.35], [0.3, 0.3, 0.3], yaw=np.pi / 4)], floor=False)
+    p = np.array([1.0 - half_diag - 0.05 - 0.06, 0.0, 0.35])
+    np.testing.assert_allclose(
+        ProximitySensors(scene).read_cm(p), [10, 6, 10, 10, 10, 10], atol=1e-9
+    )
+
+
+@pytest.mark.parametrize("placement", range(12))
+def test_matches_trimesh_ray_casting(robot, placement) -> None:
+    rng = np.random.default_rng(placement)
+    scene = ok.paper_scene(placement)
+    checker = ok.CollisionChecker(robot, scene, mode="hand")
+    box = scene.obstacles[0]
+    lo, hi = box.bounds
+    # Hand positions in a shell around the box, where the sensors see it.
+    points = rng.uniform(lo - 0.17, hi + 0.17, size=(400, 3))
+    points[:, 2] = np.maximum(points[:, 2], 0.0)
+    seen = 0
+    for p in points:
+        ours = checker.sensors.read_cm(p)
+        np.testing.assert_allclose(ours, _trimesh_reference_cm(scene, p), atol=1e-7)
+        seen += int(np.any(ours < 10.0))
+    assert seen > 100
+    # And through the arm: proximity_cm(q) is the sensors at the hand.
+    for q in random_configurations(robot, rng, 50, all_joints=False):
+        np.testing.assert_array_equal(
+            checker.proximity_cm(q), checker.sensors.read_cm(robot.hand_position(q))
+        )
+
+
+def test_general_mesh_obstacle_matches_sphere_geometry() -> None:
+    ball = trimesh.creation.icosphere(subdivisions=5, radius=0.2)
+    ball.apply_translation([0.0, 0.0, 1.0])
+    scene = ok.Scene([ball], floor=False)
+    assert scene.obstacles[0].kind == "convex"
+    sensors = ProximitySensors(scene)
+    p = np.array([0.0, 0.0, 1.0 - 0.2 - 0.05 - 0.05])  # 5 cm below the ball: above sensor
+    reading = sensors.read_cm(p)
+    assert reading[4] == pytest.approx(5.0, abs=0.01)  # tessellation within 0.1 mm
+    assert reading[[0, 1, 2, 3, 5]].tolist() == [10.0] * 5
+    np.testing.assert_allclose(reading, _trimesh_reference_cm(scene, p), atol=1e-9)
+
+
+def test_sensors_see_obstacles_in_both_modes(robot) -> None:
+    scene = ok.paper_scene(2)
+    q = np.radians([-15, 90, 0, 0, 0, 0])
+    hand = ok.CollisionChecker(robot, scene, mode="hand").proximity_cm(q)
+    full = ok.CollisionChecker(robot, scene, mode="full_arm").proximity_cm(q)
+    np.testing.assert_array_equal(hand, full)
+
+
+def test_bad_sensor_input() -> None:
+    sensors = ProximitySensors(ok.paper_scene(0))
+    with pytest.raises(InvalidArgument, match="3 finite numbers"):
+        sensors.read_cm([0.0, np.nan, 0.0])
+    with pytest.raises(InvalidArgument, match="range_m must be > 0"):
+        ProximitySensors(ok.paper_scene(0), range_m=0.0)

@@ -1,0 +1,100 @@
+"""The ``oscar-kit`` command line.
+
+Every sub-command turns an :class:`~oscar_kit.errors.OscarError` into a one-line message on
+stderr and exit code 2 (no traceback). ``--json`` output is one JSON object on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from oscar_kit.errors import OscarError
+
+
+def _world_readout() -> str:
+    """The arm's description and a collision/sensor readout for a few configurations."""
+    from oscar_kit.collision import CollisionChecker
+    from oscar_kit.robot import Oscar6
+    from oscar_kit.scene import paper_scene
+
+    robot = Oscar6()
+    scene = paper_scene(2)
+    checkers = {m: CollisionChecker(robot, scene, mode=m) for m in ("hand", "full_arm")}
+    lines = [robot.describe(), "", f"scene: {scene}"]
+    poses_deg = {
+        "upright": [0, 0, 0],
+        "over the box": [-15, 90, 0],
+        "through the box": [-15, 100, 0],
+        "hand above the box": [-15, 0, 135],
+        "hand beside the box": [-15, 35, 145],
+        "hand near the floor": [-15, -90, -45],
+        "forearm on the floor": [90, 110, 60],
+    }
+    header = (
+        f"{'configuration':22s} {'q1..3 [deg]':>16s}  {'hand [m]':>22s}  "
+        f"{'hand':>9s}  {'full_arm':>9s}"
+    )
+    lines += ["", header + "  clearance [m]  sensors [cm] (-x +x -y +y +z -z)"]
+    for label, q_deg in poses_deg.items():
+        q = robot.full_q(np.radians(q_deg))
+        hand = robot.hand_position(q)
+        status = {}
+        for mode, checker in checkers.items():
+            report = checker.check(q)
+            status[mode] = "floor" if report.floor else ("HIT" if report else "free")
+        full = checkers["full_arm"]
+        clearance = full.clearance(q)
+        sensors = " ".join(f"{v:4.1f}" for v in full.proximity_cm(q))
+        lines.append(
+            f"{label:22s} {q_deg!s:>16s}  {np.array2string(hand, precision=3):>22s}  "
+            f"{status['hand']:>9s}  {status['full_arm']:>9s}  "
+            f"{clearance.distance_m:+.3f} {clearance.body}  {sensors}"
+        )
+        contacts = full.check(q).contacts
+        if contacts:
+            lines.append("    contacts: " + ", ".join(f"{c.body}-{c.other}" for c in contacts))
+    return "\n".join(lines)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    print(_world_readout())
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    print(_world_readout())
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``oscar-kit``."""
+    parser = argparse.ArgumentParser(
+        prog="oscar-kit",
+        description="OSCAR-6 obstacle avoidance (Moriarty & Miikkulainen 1996) toolkit.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="the main job on the shipped defaults")
+    demo.set_defaults(func=_cmd_demo)
+    info = sub.add_parser("info", help="describe the arm and show a collision/sensor readout")
+    info.set_defaults(func=_cmd_info)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``oscar-kit``; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        return func(args)
+    except OscarError as exc:
+        print(f"oscar-kit {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

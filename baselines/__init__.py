@@ -1,3 +1,27 @@
-"""Baseline controllers for the OSCAR-6 reach task."""
+"""Baseline controllers for the OSCAR-6 reach task.
 
-__all__: list[str] = []
+``BASELINES`` maps each baseline's CLI name to a factory taking the robot.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from baselines.dls import DLSController
+from oscar_kit.controller import Controller
+from oscar_kit.errors import UnknownName
+from oscar_kit.robot import Oscar6
+
+BASELINES: dict[str, Callable[[Oscar6], Controller]] = {
+    "dls": lambda robot: DLSController(robot),
+}
+
+
+def make_baseline(name: str, robot: Oscar6) -> Controller:
+    """Build the baseline called ``name``; raises :class:`UnknownName` listing the valid ones."""
+    if name not in BASELINES:
+        raise UnknownName("baseline", name, sorted(BASELINES))
+    return BASELINES[name](robot)
+
+
+__all__ = ["BASELINES", "DLSController", "make_baseline"]

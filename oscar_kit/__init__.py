@@ -13,7 +13,10 @@ from oscar_kit.collision import (
     Contact,
     check_mode,
 )
+from oscar_kit.controller import Action, Controller, Observation
 from oscar_kit.errors import OscarError
+from oscar_kit.evaluation import Report, evaluate
+from oscar_kit.network import ControllerNetwork
 from oscar_kit.robot import LinkShape, Oscar6, default_urdf_path
 from oscar_kit.scene import (
     N_PAPER_PLACEMENTS,
@@ -26,6 +29,8 @@ from oscar_kit.scene import (
     paper_scenes,
 )
 from oscar_kit.sensors import SENSOR_DIRECTIONS, SENSOR_NAMES, SENSOR_RANGE_M, ProximitySensors
+from oscar_kit.targets import Targets, paper_targets
+from oscar_kit.task import Episode, ReachTask
 
 __version__ = "0.1.0"
 
@@ -35,22 +40,32 @@ __all__ = [
     "SENSOR_DIRECTIONS",
     "SENSOR_NAMES",
     "SENSOR_RANGE_M",
+    "Action",
     "Clearance",
     "CollisionChecker",
     "CollisionReport",
     "Contact",
+    "Controller",
+    "ControllerNetwork",
+    "Episode",
     "LinkShape",
+    "Observation",
     "Obstacle",
     "Oscar6",
     "OscarError",
     "Placement",
     "ProximitySensors",
+    "ReachTask",
+    "Report",
     "Scene",
+    "Targets",
     "__version__",
     "box",
     "check_mode",
     "default_urdf_path",
+    "evaluate",
     "paper_placements",
     "paper_scene",
     "paper_scenes",
+    "paper_targets",
 ]

@@ -12,7 +12,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from oscar_kit.controller import Controller
 from oscar_kit.errors import OscarError
+from oscar_kit.robot import Oscar6
 
 
 def _world_readout() -> str:
@@ -27,10 +29,9 @@ def _world_readout() -> str:
     lines = [robot.describe(), "", f"scene: {scene}"]
     poses_deg = {
         "upright": [0, 0, 0],
-        "over the box": [-15, 90, 0],
+        "reaching over the box": [-15, 70, 0],
         "through the box": [-15, 100, 0],
-        "hand above the box": [-15, 0, 135],
-        "hand beside the box": [-15, 35, 145],
+        "hand above the box": [-15, -15, 135],
         "hand near the floor": [-15, -90, -45],
         "forearm on the floor": [90, 110, 60],
     }
@@ -70,6 +71,44 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_controller(args: argparse.Namespace, robot: Oscar6) -> Controller:
+    from baselines import make_baseline
+    from oscar_kit.network import ControllerNetwork
+
+    if args.controller is not None:
+        return ControllerNetwork.load(args.controller)
+    return make_baseline(args.baseline, robot)
+
+
+def _print_report_table(rows: list[tuple[str, str]], title: str) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=title)
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for label, value in rows:
+        table.add_row(label, value)
+    Console().print(table)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    import json
+
+    from oscar_kit.collision import check_mode
+    from oscar_kit.evaluation import evaluate
+
+    mode = check_mode(args.mode)
+    robot = Oscar6()
+    controller = _load_controller(args, robot)
+    report = evaluate(controller, mode=mode, seed=args.seed, robot=robot, progress=not args.json)
+    if args.json:
+        print(json.dumps(report.to_dict()))
+    else:
+        _print_report_table(report.table(), f"test protocol: {report.controller}, {mode} mode")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``oscar-kit``."""
     parser = argparse.ArgumentParser(
@@ -81,6 +120,15 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=_cmd_demo)
     info = sub.add_parser("info", help="describe the arm and show a collision/sensor readout")
     info.set_defaults(func=_cmd_info)
+
+    ev = sub.add_parser("evaluate", help="run the SPEC §5 test protocol on a controller")
+    which = ev.add_mutually_exclusive_group(required=True)
+    which.add_argument("--controller", metavar="PATH", help="a saved ControllerNetwork (.npz)")
+    which.add_argument("--baseline", metavar="NAME", help="a baseline controller, e.g. dls")
+    ev.add_argument("--mode", default="hand", help="collision mode: hand (paper) or full_arm")
+    ev.add_argument("--seed", type=int, default=0, help="seed of the start configurations")
+    ev.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    ev.set_defaults(func=_cmd_evaluate)
     return parser
 
 

@@ -29,7 +29,7 @@ ObstacleKind = Literal["box", "convex", "mesh"]
 #: Edge of the paper's cubic boxes [m] (30 x 30 x 30 cm).
 PAPER_BOX_SIZE_M = 0.30
 #: Height of the box centres above the floor [m].
-PAPER_BOX_CENTER_Z_M = 0.35
+PAPER_BOX_CENTER_Z_M = 0.50
 #: Horizontal distance of the box centres from the base axis, inner and outer ring [m].
 PAPER_RING_RADII_M = (0.50, 0.80)
 #: Azimuths of the box centres about the base axis, measured from world +x [deg].
@@ -101,6 +101,16 @@ class Obstacle:
                 return cls(mesh, name, "box", _readonly(pose), _readonly(extents))
             return cls(mesh, name, "convex")
         return cls(mesh, name, "mesh")
+
+    def distance(self, points: npt.ArrayLike) -> FloatArray:
+        """Euclidean distance from points (n, 3) [m] to this solid; 0 inside or on it."""
+        p = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        if self.pose is not None and self.extents is not None:
+            local = (p - self.pose[:3, 3]) @ self.pose[:3, :3]
+            excess = np.maximum(np.abs(local) - 0.5 * self.extents, 0.0)
+            return np.linalg.norm(excess, axis=1)
+        _, dist, _ = trimesh.proximity.closest_point(self.mesh, p)
+        return np.where(self.mesh.contains(p), 0.0, dist)
 
     @property
     def bounds(self) -> FloatArray:
@@ -227,6 +237,11 @@ class Scene:
         self.floor = bool(floor)
         self.name = name
         self.placement = placement
+
+    def obstacle_distance(self, point: npt.ArrayLike) -> float:
+        """Distance from a point [m] to the nearest obstacle (0 inside one; inf if none)."""
+        p = np.asarray(point, dtype=np.float64).reshape(1, 3)
+        return min((float(o.distance(p)[0]) for o in self.obstacles), default=math.inf)
 
     def __repr__(self) -> str:
         names = [o.name for o in self.obstacles]

@@ -251,7 +251,10 @@ def test_neutral_pose_is_free_and_adjacent_links_never_collide(robot) -> None:
 
 
 def test_which_link_hit_what(robot) -> None:
-    scene = ok.paper_scene(2)  # box at azimuth -15 deg, radius 0.5 m, z 0.2..0.5
+    # A 30 cm cube at azimuth -15 deg, 0.5 m from the base axis, spanning z 0.2..0.5.
+    a = np.radians(-15)
+    cube = ok.box([0.5 * np.cos(a), 0.5 * np.sin(a), 0.35], [0.3] * 3, yaw=a, name="box2")
+    scene = ok.Scene([cube])
     checker = ok.CollisionChecker(robot, scene, mode="full_arm")
     # Upper arm horizontal at shoulder height (z = 0.6) over the box: 4 cm clear.
     q = np.radians([-15, 90, 0, 0, 0, 0])

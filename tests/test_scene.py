@@ -21,11 +21,11 @@ def test_twelve_placements_follow_the_spec() -> None:
         x, y, z = p.center
         assert math.hypot(x, y) == pytest.approx((0.5, 0.8)[p.ring])
         assert math.degrees(math.atan2(y, x)) == pytest.approx(p.azimuth_deg)
-        assert z == 0.35 and p.size_m == 0.30
+        assert z == 0.50 and p.size_m == 0.30  # calibrated height (docs/calibration.md)
         box = p.obstacle()
         assert box.kind == "box"
         assert box.mesh.volume == pytest.approx(0.027)
-        np.testing.assert_allclose(box.bounds[:, 2], [0.2, 0.5])
+        np.testing.assert_allclose(box.bounds[:, 2], [0.35, 0.65])
 
 
 def test_paper_scene() -> None:

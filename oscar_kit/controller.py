@@ -1,0 +1,155 @@
+"""The controller interface of the reach task: an observation in, joint steps and stop out.
+
+A controller is any object with ``act(observation) -> Action`` (and optionally ``reset()``,
+called at the start of every trial). The observation carries everything a controller may use:
+the paper's 9 inputs (:attr:`Observation.vector`, target − hand in cm capped to ±10 cm, then
+the six proximity sensors in cm) and, for model-based controllers such as the DLS baseline, the
+joint configuration and the hand and target positions in SI units.
+
+Networks read only :attr:`Observation.vector`; the DLS baseline reads only ``q`` and the
+positions (it never looks at the sensors).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.errors import ControllerError
+
+FloatArray = npt.NDArray[np.float64]
+
+#: The visual input cap of the paper (§4.2) [cm].
+TARGET_CAP_CM = 10.0
+#: Size of the network input: 3 capped target offsets + 6 sensors.
+N_INPUTS = 9
+#: Step limits of the two stages [deg].
+PRIMARY_STEP_DEG = 5.0
+SECONDARY_STEP_DEG = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """What a controller sees before one move.
+
+    Attributes:
+        q: Full joint configuration [rad], shape (nq,), read-only.
+        hand: Hand position in the world frame [m], shape (3,).
+        target: Target position in the world frame [m], shape (3,).
+        sensors_cm: The six proximity sensors (world −x, +x, −y, +y, +z, −z) [cm].
+        move: Number of moves made so far in this trial.
+    """
+
+    q: FloatArray
+    hand: FloatArray
+    target: FloatArray
+    sensors_cm: FloatArray
+    move: int
+
+    @property
+    def offset_cm(self) -> FloatArray:
+        """Target − hand [cm], each component capped to ±10 cm (the paper's visual input)."""
+        return np.clip((self.target - self.hand) * 100.0, -TARGET_CAP_CM, TARGET_CAP_CM)
+
+    @property
+    def vector(self) -> FloatArray:
+        """The 9 network inputs: capped offset [cm] then the six sensors [cm]."""
+        return np.concatenate([self.offset_cm, self.sensors_cm])
+
+    @property
+    def distance_m(self) -> float:
+        """Hand-to-target distance [m]."""
+        return float(np.linalg.norm(self.target - self.hand))
+
+
+@dataclass(frozen=True, eq=False)
+class Action:
+    """One move: steps of the controlled joints [rad] or a stop.
+
+    Attributes:
+        dq: Steps of the controlled joints [rad], shape (n_controlled,). Ignored when stopping.
+        stop: End the trial without moving (the network's override unit).
+    """
+
+    dq: FloatArray
+    stop: bool = False
+
+    @classmethod
+    def halt(cls, n_controlled: int = 3) -> Action:
+        """The stop action."""
+        return cls(np.zeros(n_controlled), stop=True)
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """Anything that maps an :class:`Observation` to an :class:`Action`."""
+
+    def act(self, observation: Observation) -> Action:
+        """Choose the next move."""
+        ...
+
+
+def decode_action(outputs: npt.ArrayLike, step_limit_rad: float) -> Action:
+    """The :class:`Action` of a 7-vector of output activations in SPEC §4 order.
+
+    ``[dir1, mag1, dir2, mag2, dir3, mag3, override]``: joint *i* moves by
+    ``sign(dir_i) * mag_i * step_limit`` with ``mag_i`` in [0, 1] (values outside are clipped,
+    as a sigmoid unit never produces them); ``override > 0`` stops the arm.
+
+    Raises:
+        ControllerError: Wrong shape or non-finite values.
+    """
+    a = np.asarray(outputs, dtype=np.float64)
+    if a.shape != (7,):
+        raise ControllerError(
+            f"an action vector must have shape (7,) (SPEC §4 order), got {a.shape}", a
+        )
+    if not np.all(np.isfinite(a)):
+        raise ControllerError(f"an action vector must be finite, got {a.tolist()}", a)
+    if a[6] > 0.0:
+        return Action(np.zeros(3), stop=True)
+    return Action(np.sign(a[0:6:2]) * np.clip(a[1:6:2], 0.0, 1.0) * step_limit_rad)
+
+
+def validate_action(action: object, n_controlled: int, step_limit_rad: float) -> Action:
+    """Check a controller's action; raise :class:`ControllerError` with what is valid."""
+    if not isinstance(action, Action):
+        raise ControllerError(
+            f"a controller must return an oscar_kit.Action, got {type(action).__name__}", action
+        )
+    dq = np.asarray(action.dq, dtype=np.float64)
+    if action.stop:
+        return action
+    if dq.shape != (n_controlled,):
+        raise ControllerError(
+            f"Action.dq must have shape ({n_controlled},) (one step per controlled joint), "
+            f"got shape {dq.shape}",
+            action,
+        )
+    if not np.all(np.isfinite(dq)):
+        raise ControllerError(f"Action.dq must be finite, got {dq.tolist()}", action)
+    worst = float(np.max(np.abs(dq)))
+    if worst > step_limit_rad * (1.0 + 1e-9):
+        raise ControllerError(
+            f"Action.dq moves a joint by {math.degrees(worst):.4g} deg; the step limit of this "
+            f"task is {math.degrees(step_limit_rad):.4g} deg per move",
+            action,
+        )
+    return action
+
+
+__all__ = [
+    "N_INPUTS",
+    "PRIMARY_STEP_DEG",
+    "SECONDARY_STEP_DEG",
+    "TARGET_CAP_CM",
+    "Action",
+    "Controller",
+    "Observation",
+    "decode_action",
+    "validate_action",
+]

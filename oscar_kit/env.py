@@ -1,0 +1,207 @@
+"""``OscarReach-v0``: the paper's reach task as a Gymnasium environment.
+
+Importing this module registers ``OscarReach-v0``. One episode is one trial of
+:class:`~oscar_kit.task.ReachTask`:
+
+* observation, ``Box(9,)`` float32: target − hand [cm] capped to ±10, then the six proximity
+  sensors [cm] (world −x, +x, −y, +y, +z, −z), range 0..10;
+* action, ``Box(7,)`` float32, SPEC §4 order ``[dir1, mag1, dir2, mag2, dir3, mag3, override]``:
+  joint *i* moves by ``sign(dir_i) * mag_i * step_limit`` (``dir`` in [-1, 1], ``mag`` in
+  [0, 1]); ``override > 0`` stops the arm without moving;
+* reward: the change in score, ``(d_prev - d_now) / d_start``, so the rewards of an episode sum
+  to its score; ``info["reward_terms"]`` holds the terms (they sum to the reward);
+* terminated when the controller stops or a move is refused as illegal or colliding (the arm
+  stays at its last legal configuration), truncated after ``max_moves`` moves.
+
+``reset(seed=..., options={"placement": k, "target": i, "split": "train" | "test",
+"start_q": q})`` fixes any of the trial's parts; the rest are drawn from the environment's
+generator.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from oscar_kit.collision import Mode, check_mode
+from oscar_kit.controller import PRIMARY_STEP_DEG, TARGET_CAP_CM, Observation, decode_action
+from oscar_kit.errors import InvalidArgument, InvalidPlacement, InvalidTarget, check_choice
+from oscar_kit.robot import Oscar6
+from oscar_kit.scene import N_PAPER_PLACEMENTS, paper_scene
+from oscar_kit.sensors import SENSOR_RANGE_M
+from oscar_kit.targets import paper_targets
+from oscar_kit.task import MAX_MOVES, ReachTask
+
+ENV_ID = "OscarReach-v0"
+SPLITS = ("train", "test")
+_OPTION_KEYS = ("placement", "target", "split", "start_q")
+
+
+class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
+    """The OSCAR-6 reach task (see the module docstring).
+
+    Args:
+        mode: Collision mode, ``"hand"`` (paper) or ``"full_arm"``.
+        split: Default target set, ``"train"`` or ``"test"``.
+        max_moves: Moves before truncation.
+        step_limit_deg: Step limit [deg] (5 primary, 1 secondary).
+        robot: The arm (the default OSCAR-6 if omitted).
+    """
+
+    metadata = {"render_modes": []}  # noqa: RUF012  (Gymnasium declares it as a plain dict)
+
+    def __init__(
+        self,
+        mode: Mode = "hand",
+        split: str = "train",
+        max_moves: int = MAX_MOVES,
+        step_limit_deg: float = PRIMARY_STEP_DEG,
+        robot: Oscar6 | None = None,
+    ) -> None:
+        self.mode: Mode = check_mode(mode)
+        check_choice("split", split, SPLITS)
+        self.split = split
+        self.robot = Oscar6() if robot is None else robot
+        self.max_moves = max_moves
+        self.step_limit_deg = step_limit_deg
+        self._targets = paper_targets()
+        self._tasks: dict[int, ReachTask] = {}
+        sensor_cm = SENSOR_RANGE_M * 100.0
+        low = np.array([-TARGET_CAP_CM] * 3 + [0.0] * 6, dtype=np.float32)
+        high = np.array([TARGET_CAP_CM] * 3 + [sensor_cm] * 6, dtype=np.float32)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = spaces.Box(
+            np.array([-1, 0, -1, 0, -1, 0, -1], dtype=np.float32),
+            np.ones(7, dtype=np.float32),
+            dtype=np.float32,
+        )
+        self._task: ReachTask | None = None
+        self._q = self.robot.neutral()
+        self._target = np.zeros(3)
+        self._d_start = 1.0
+        self._d_prev = 1.0
+        self._moves = 0
+        self._placement = 0
+        self._target_index = 0
+
+    def _task_for(self, placement: int) -> ReachTask:
+        if placement not in self._tasks:
+            self._tasks[placement] = ReachTask(
+                self.robot, paper_scene(placement), self.mode, self.max_moves, self.step_limit_deg
+            )
+        return self._tasks[placement]
+
+    def _observation(self) -> tuple[np.ndarray, Observation]:
+        task = self._task
+        if task is None:
+            raise InvalidArgument("call reset() before step()")
+        obs = task.observe(self._q, self._target, self._moves)
+        return obs.vector.astype(np.float32), obs
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a trial; ``options`` may fix placement, target index, split and start."""
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - set(_OPTION_KEYS)
+        if unknown:
+            raise InvalidArgument(f"unknown reset options {sorted(unknown)}; valid: {_OPTION_KEYS}")
+        split = options.get("split", self.split)
+        check_choice("split", split, SPLITS)
+        pool = self._targets.train if split == "train" else self._targets.test
+        placement = options.get("placement")
+        if placement is not None and (
+            isinstance(placement, bool)
+            or not isinstance(placement, int | np.integer)
+            or not 0 <= placement < N_PAPER_PLACEMENTS
+        ):
+            raise InvalidPlacement(placement, N_PAPER_PLACEMENTS)
+        index = options.get("target")
+        if index is not None and (
+            isinstance(index, bool)
+            or not isinstance(index, int | np.integer)
+            or not 0 <= index < len(pool)
+        ):
+            raise InvalidTarget(index, len(pool))
+        rng = self.np_random
+        for _ in range(1000):
+            k = int(rng.integers(N_PAPER_PLACEMENTS)) if placement is None else int(placement)
+            i = int(rng.integers(len(pool))) if index is None else int(index)
+            task = self._task_for(k)
+            if task.valid_target(pool[i]):
+                break
+            if placement is not None and index is not None:
+                raise InvalidArgument(
+                    f"target {i} of the {split} set lies within the obstacle margin of "
+                    f"placement {k}; choose another target or placement"
+                )
+        start = options.get("start_q")
+        if start is None:
+            q = task.sample_start(rng)
+        else:
+            q, _ = task.validate_start(start, pool[i])
+        self._task, self._placement, self._target_index = task, k, i
+        self._q = q.copy()
+        self._target = pool[i].copy()
+        self._moves = 0
+        self._d_start = float(np.linalg.norm(self.robot.hand_position(q) - self._target))
+        self._d_prev = self._d_start
+        vector, obs = self._observation()
+        return vector, self._info(obs, outcome=None, reward=0.0)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """One move (see the module docstring)."""
+        task = self._task
+        if task is None:
+            raise InvalidArgument("call reset() before step()")
+        decoded = decode_action(action, task.step_limit_rad)
+        dq = decoded.dq
+        outcome = None
+        if decoded.stop:
+            outcome = "stopped"
+        else:
+            q_next = self._q.copy()
+            q_next[task.controlled] += dq
+            refused, _, _ = task.check_move(self._q, q_next)
+            if refused is not None:
+                outcome = refused
+            else:
+                self._q = q_next
+                self._moves += 1
+        vector, obs = self._observation()
+        d_now = obs.distance_m
+        progress = (self._d_prev - d_now) / self._d_start if self._d_start > 0 else 0.0
+        self._d_prev = d_now
+        terminated = outcome is not None
+        truncated = not terminated and self._moves >= self.max_moves
+        if truncated:
+            outcome = "max_moves"
+        return vector, float(progress), terminated, truncated, self._info(obs, outcome, progress)
+
+    def _info(self, obs: Observation, outcome: str | None, reward: float) -> dict[str, Any]:
+        score = (self._d_start - obs.distance_m) / self._d_start if self._d_start > 0 else 0.0
+        return {
+            "placement": self._placement,
+            "target_index": self._target_index,
+            "q": np.array(self._q),
+            "distance_cm": obs.distance_m * 100.0,
+            "score": score,
+            "moves": self._moves,
+            "outcome": outcome,
+            "reward_terms": {"progress": reward},
+        }
+
+
+def register() -> None:
+    """Register ``OscarReach-v0`` with Gymnasium (idempotent)."""
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point="oscar_kit.env:OscarReachEnv")
+
+
+register()
+
+__all__ = ["ENV_ID", "SPLITS", "OscarReachEnv", "register"]

@@ -1,0 +1,254 @@
+"""The test protocol of SPEC §5: every test target × every valid placement, seeded starts.
+
+A (target, placement) combination is valid when the target keeps the obstacle margin (hand
+radius + 2 cm) from the box. Each trial's start is drawn by ``ReachTask.sample_start`` from its
+own generator, ``numpy.random.default_rng([seed, target_index, placement])``, so a trial's
+start does not depend on which other trials run or in what order, and the same seed gives the
+same trials in both collision modes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.collision import Mode, check_mode
+from oscar_kit.controller import PRIMARY_STEP_DEG, Action, Controller, Observation
+from oscar_kit.errors import InvalidPlacement, InvalidTarget
+from oscar_kit.robot import Oscar6
+from oscar_kit.scene import N_PAPER_PLACEMENTS, Scene, paper_scene
+from oscar_kit.targets import paper_targets
+from oscar_kit.task import MAX_MOVES, OUTCOMES, Episode, ReachTask
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class Trial:
+    """One trial of the protocol: which target, which placement, which start."""
+
+    target_index: int
+    placement: int
+    target: FloatArray
+    start_q: FloatArray
+
+
+@dataclass(frozen=True)
+class PlacementStats:
+    """Per-placement summary."""
+
+    placement: int
+    n_trials: int
+    pct_collision: float
+    pct_within_10cm: float
+    mean_final_distance_cm: float
+
+
+@dataclass(frozen=True)
+class Report:
+    """Metrics of one evaluation (percentages in %, distances in cm).
+
+    ``episodes`` is kept only when asked for and is not part of :meth:`to_dict`.
+    """
+
+    controller: str
+    mode: str
+    seed: int
+    n_trials: int
+    n_invalid_skipped: int
+    mean_final_distance_cm: float
+    median_final_distance_cm: float
+    pct_within_10cm: float
+    pct_within_1cm: float
+    pct_collision: float
+    pct_illegal: float
+    pct_stopped: float
+    pct_max_moves: float
+    mean_moves: float
+    mean_score: float
+    per_placement: tuple[PlacementStats, ...]
+    wall_time_s: float
+    episodes: tuple[Episode, ...] = field(default=(), repr=False, compare=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The metrics as JSON-serialisable data."""
+        out = asdict(self)
+        out.pop("episodes")
+        out["per_placement"] = [asdict(p) for p in self.per_placement]
+        return out
+
+    def table(self) -> list[tuple[str, str]]:
+        """(label, value) rows for display."""
+        return [
+            ("controller", self.controller),
+            ("mode", self.mode),
+            ("trials", f"{self.n_trials} (skipped {self.n_invalid_skipped} invalid)"),
+            ("mean final distance", f"{self.mean_final_distance_cm:.2f} cm"),
+            ("median final distance", f"{self.median_final_distance_cm:.2f} cm"),
+            ("within 10 cm", f"{self.pct_within_10cm:.1f} %"),
+            ("within 1 cm", f"{self.pct_within_1cm:.1f} %"),
+            ("collisions", f"{self.pct_collision:.1f} %"),
+            ("illegal", f"{self.pct_illegal:.1f} %"),
+            ("stopped / max moves", f"{self.pct_stopped:.1f} % / {self.pct_max_moves:.1f} %"),
+            ("mean moves", f"{self.mean_moves:.1f}"),
+            ("mean score", f"{self.mean_score:.3f}"),
+            ("wall time", f"{self.wall_time_s:.2f} s"),
+        ]
+
+
+def _placements(placements: Iterable[int] | None) -> list[int]:
+    if placements is None:
+        return list(range(N_PAPER_PLACEMENTS))
+    out = []
+    for k in placements:
+        if isinstance(k, bool) or not isinstance(k, int | np.integer):
+            raise InvalidPlacement(k, N_PAPER_PLACEMENTS)
+        if not 0 <= k < N_PAPER_PLACEMENTS:
+            raise InvalidPlacement(k, N_PAPER_PLACEMENTS)
+        out.append(int(k))
+    return out
+
+
+def protocol_trials(
+    robot: Oscar6,
+    seed: int = 0,
+    targets: npt.ArrayLike | None = None,
+    placements: Iterable[int] | None = None,
+    scenes: Sequence[Scene] | None = None,
+) -> tuple[list[Trial], int]:
+    """The trials of the test protocol and the number of invalid combinations skipped."""
+    test = paper_targets().test if targets is None else np.asarray(targets, dtype=np.float64)
+    if test.ndim != 2 or test.shape[1] != 3 or not np.all(np.isfinite(test)):
+        raise InvalidTarget("targets", len(test) if test.ndim else 0)
+    ks = _placements(placements)
+    scene_list = [paper_scene(k) for k in ks] if scenes is None else list(scenes)
+    samplers = [ReachTask(robot, s, mode="full_arm") for s in scene_list]
+    trials, skipped = [], 0
+    for i, target in enumerate(test):
+        for k, task in zip(ks, samplers, strict=True):
+            if not task.valid_target(target):
+                skipped += 1
+                continue
+            rng = np.random.default_rng([seed, i, k])
+            trials.append(Trial(i, k, target.copy(), task.sample_start(rng)))
+    return trials, skipped
+
+
+def summarize(
+    episodes: Sequence[Episode],
+    *,
+    controller: str,
+    mode: str,
+    seed: int,
+    skipped: int,
+    wall_time_s: float,
+    keep_episodes: bool = False,
+) -> Report:
+    """Aggregate episodes into a :class:`Report`."""
+    n = len(episodes)
+    dist = np.array([e.final_distance_cm for e in episodes])
+    outcome = [e.outcome for e in episodes]
+
+    def pct(mask: Iterable[bool]) -> float:
+        values = list(mask)
+        return 100.0 * sum(values) / len(values) if values else math.nan
+
+    per = []
+    for k in sorted({e.placement for e in episodes if e.placement is not None}):
+        sub = [e for e in episodes if e.placement == k]
+        per.append(
+            PlacementStats(
+                placement=k,
+                n_trials=len(sub),
+                pct_collision=pct(e.outcome == "collision" for e in sub),
+                pct_within_10cm=pct(e.final_distance_cm < 10.0 for e in sub),
+                mean_final_distance_cm=float(np.mean([e.final_distance_cm for e in sub])),
+            )
+        )
+    counts = {o: pct(x == o for x in outcome) for o in OUTCOMES}
+    return Report(
+        controller=controller,
+        mode=mode,
+        seed=seed,
+        n_trials=n,
+        n_invalid_skipped=skipped,
+        mean_final_distance_cm=float(dist.mean()) if n else math.nan,
+        median_final_distance_cm=float(np.median(dist)) if n else math.nan,
+        pct_within_10cm=pct(dist < 10.0),
+        pct_within_1cm=pct(dist < 1.0),
+        pct_collision=counts["collision"],
+        pct_illegal=counts["illegal"],
+        pct_stopped=counts["stopped"],
+        pct_max_moves=counts["max_moves"],
+        mean_moves=float(np.mean([e.moves for e in episodes])) if n else math.nan,
+        mean_score=float(np.mean([e.score for e in episodes])) if n else math.nan,
+        per_placement=tuple(per),
+        wall_time_s=wall_time_s,
+        episodes=tuple(episodes) if keep_episodes else (),
+    )
+
+
+def evaluate(
+    controller: Controller | Callable[[Observation], Action],
+    mode: Mode = "hand",
+    seed: int = 0,
+    *,
+    robot: Oscar6 | None = None,
+    targets: npt.ArrayLike | None = None,
+    placements: Iterable[int] | None = None,
+    max_moves: int = MAX_MOVES,
+    step_limit_deg: float | None = None,
+    keep_episodes: bool = False,
+    progress: bool = False,
+) -> Report:
+    """Run the SPEC §5 test protocol for ``controller``.
+
+    Args:
+        controller: A :class:`~oscar_kit.controller.Controller` (or a function of the
+            observation).
+        mode: Collision mode, ``"hand"`` or ``"full_arm"``.
+        seed: Seed of the start configurations.
+        robot: The arm (the default OSCAR-6 if omitted).
+        targets: Test targets [m], shape (n, 3); the 50 paper test targets if omitted.
+        placements: Placement indices; all 12 if omitted.
+        max_moves: Moves per trial.
+        step_limit_deg: Step limit [deg]; the controller's ``step_limit_deg`` if it has one,
+            else 5.
+        keep_episodes: Keep every :class:`Episode` on the report.
+        progress: Show a progress bar (stderr).
+    """
+    mode = check_mode(mode)
+    robot = Oscar6() if robot is None else robot
+    limit = step_limit_deg
+    if limit is None:
+        limit = float(getattr(controller, "step_limit_deg", PRIMARY_STEP_DEG))
+    start = time.perf_counter()
+    ks = _placements(placements)
+    scenes = {k: paper_scene(k) for k in ks}
+    trials, skipped = protocol_trials(robot, seed, targets, ks, [scenes[k] for k in ks])
+    tasks = {k: ReachTask(robot, scenes[k], mode, max_moves, limit) for k in ks}
+    iterator: Iterable[Trial] = trials
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(trials, desc=f"evaluate {mode}", unit="trial", leave=False)
+    episodes = [tasks[t.placement].rollout(controller, t.start_q, t.target) for t in iterator]
+    name = str(getattr(controller, "name", type(controller).__name__))
+    return summarize(
+        episodes,
+        controller=name,
+        mode=mode,
+        seed=seed,
+        skipped=skipped,
+        wall_time_s=time.perf_counter() - start,
+        keep_episodes=keep_episodes,
+    )
+
+
+__all__ = ["PlacementStats", "Report", "Trial", "evaluate", "protocol_trials", "summarize"]

@@ -1,0 +1,203 @@
+"""The 9-16-7 controller network of Moriarty & Miikkulainen (1996, §4.2; SPEC §4).
+
+Inputs (9): target − hand [cm] capped to ±10, then the six proximity sensors [cm]. Hidden (16):
+sigmoid units. Outputs (7), in order ``[dir1, mag1, dir2, mag2, dir3, mag3, override]``: per
+controlled joint a linear *direction* unit (its sign) and a sigmoid *magnitude* unit scaled to
+the stage's step limit, and a linear *override* unit that stops the arm when positive.
+
+As in SANE, each hidden neuron is a list of (label, weight) genes; a label in ``0..8`` is a
+connection from that input to the neuron, a label in ``9..15`` a connection from the neuron to
+output ``label - 9``. Repeated labels add up. There are no biases and no other connections.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.controller import (
+    N_INPUTS,
+    PRIMARY_STEP_DEG,
+    SECONDARY_STEP_DEG,
+    Action,
+    Observation,
+    decode_action,
+)
+from oscar_kit.errors import FileFormatError, InvalidArgument
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+N_HIDDEN = 16
+N_OUTPUTS = 7
+N_UNITS = N_INPUTS + N_OUTPUTS
+STAGES = {"primary": PRIMARY_STEP_DEG, "secondary": SECONDARY_STEP_DEG}
+FORMAT = "oscar_kit.ControllerNetwork"
+FORMAT_VERSION = 1
+
+
+def sigmoid(x: FloatArray) -> FloatArray:
+    """The logistic function, overflow-safe."""
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+def decode_neurons(labels: IntArray, weights: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Weight matrices of the networks defined by hidden neurons.
+
+    Args:
+        labels: Gene labels, shape (..., hidden, genes), values in ``0..15``.
+        weights: Gene weights, same shape.
+
+    Returns:
+        ``w_in`` of shape (..., hidden, 9) and ``w_out`` of shape (..., 7, hidden).
+    """
+    labels = np.asarray(labels)
+    weights = np.asarray(weights, dtype=np.float64)
+    if labels.shape != weights.shape or labels.ndim < 2:
+        raise InvalidArgument(
+            f"labels and weights must have the same shape (..., hidden, genes); "
+            f"got {labels.shape} and {weights.shape}"
+        )
+    if labels.size and (labels.min() < 0 or labels.max() >= N_UNITS):
+        raise InvalidArgument(f"gene labels must be in 0..{N_UNITS - 1}")
+    one_hot = labels[..., None] == np.arange(N_UNITS)  # (..., hidden, genes, 16)
+    per_unit = np.einsum("...g,...gu->...u", weights, one_hot)  # (..., hidden, 16)
+    w_in = per_unit[..., :N_INPUTS]
+    w_out = np.swapaxes(per_unit[..., N_INPUTS:], -1, -2)
+    return np.ascontiguousarray(w_in), np.ascontiguousarray(w_out)
+
+
+def forward(w_in: FloatArray, w_out: FloatArray, x: FloatArray) -> FloatArray:
+    """Output activations (dir linear, mag sigmoid, override linear) for inputs ``x``.
+
+    Shapes: ``w_in`` (..., 16, 9), ``w_out`` (..., 7, 16), ``x`` (..., 9) → (..., 7).
+    """
+    hidden = sigmoid(np.einsum("...hi,...i->...h", w_in, x))
+    out = np.einsum("...oh,...h->...o", w_out, hidden)
+    out[..., 1:6:2] = sigmoid(out[..., 1:6:2])
+    return out
+
+
+@dataclass(eq=False)
+class ControllerNetwork:
+    """A 9-16-7 controller network.
+
+    Attributes:
+        labels: Gene labels of the hidden neurons, shape (16, genes).
+        weights: Gene weights, shape (16, genes).
+        stage: ``"primary"`` (5° steps) or ``"secondary"`` (1° steps).
+        metadata: Free-form provenance (seed, mode, command, version, ...), JSON-serialisable.
+    """
+
+    labels: IntArray
+    weights: FloatArray
+    stage: str = "primary"
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.stage not in STAGES:
+            raise InvalidArgument(f"stage must be one of {sorted(STAGES)}, got {self.stage!r}")
+        self.labels = np.asarray(self.labels, dtype=np.int64)
+        self.weights = np.asarray(self.weights, dtype=np.float64)
+        if self.labels.ndim != 2 or self.labels.shape[0] != N_HIDDEN:
+            raise InvalidArgument(
+                f"a network needs {N_HIDDEN} hidden neurons, got {self.labels.shape}"
+            )
+        if not np.all(np.isfinite(self.weights)):
+            raise InvalidArgument("network weights must be finite")
+        self.w_in, self.w_out = decode_neurons(self.labels, self.weights)
+
+    @property
+    def step_limit_deg(self) -> float:
+        """The stage's step limit [deg]."""
+        return STAGES[self.stage]
+
+    @property
+    def step_limit_rad(self) -> float:
+        """The stage's step limit [rad]."""
+        return math.radians(self.step_limit_deg)
+
+    @property
+    def name(self) -> str:
+        """A short label for reports."""
+        return str(self.metadata.get("name", f"sane-{self.stage}"))
+
+    def outputs(self, x: npt.ArrayLike) -> FloatArray:
+        """The 7 output activations for network inputs ``x`` (shape (9,) or (n, 9))."""
+        arr = np.asarray(x, dtype=np.float64)
+        if arr.shape[-1:] != (N_INPUTS,):
+            raise InvalidArgument(
+                f"network inputs must have last dimension {N_INPUTS}, got {arr.shape}"
+            )
+        return forward(self.w_in, self.w_out, arr)
+
+    def act(self, observation: Observation) -> Action:
+        """The network's move for an observation (reads only ``observation.vector``)."""
+        return decode_action(self.outputs(observation.vector), self.step_limit_rad)
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | Path) -> Path:
+        """Write the network as ``.npz`` (no pickles); returns the path written."""
+        path = Path(path)
+        meta = json.dumps({"stage": self.stage, "metadata": self.metadata}, sort_keys=True)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez(
+            tmp,
+            format=np.array(FORMAT),
+            version=np.int64(FORMAT_VERSION),
+            labels=self.labels,
+            weights=self.weights,
+            meta=np.array(meta),
+        )
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> ControllerNetwork:
+        """Read a network written by :meth:`save`.
+
+        Raises:
+            FileFormatError: The file is missing or not a saved network.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileFormatError(f"network file not found: {str(path)!r}")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if "format" not in data.files or str(data["format"]) != FORMAT:
+                    raise FileFormatError(f"{str(path)!r} is not a saved {FORMAT}")
+                if int(data["version"]) != FORMAT_VERSION:
+                    raise FileFormatError(
+                        f"{str(path)!r} has format version {int(data['version'])}; "
+                        f"this oscar_kit reads version {FORMAT_VERSION}"
+                    )
+                meta = json.loads(str(data["meta"]))
+                return cls(
+                    np.array(data["labels"]),
+                    np.array(data["weights"]),
+                    meta["stage"],
+                    meta["metadata"],
+                )
+        except FileFormatError:
+            raise
+        except (ValueError, OSError, KeyError) as exc:
+            raise FileFormatError(f"cannot read network file {str(path)!r}: {exc}") from exc
+
+
+__all__ = [
+    "FORMAT",
+    "N_HIDDEN",
+    "N_OUTPUTS",
+    "N_UNITS",
+    "STAGES",
+    "ControllerNetwork",
+    "decode_neurons",
+    "forward",
+    "sigmoid",
+]

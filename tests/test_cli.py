@@ -5,6 +5,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from oscar_kit.cli import main
 
 
@@ -19,3 +21,51 @@ def test_console_script_runs() -> None:
         [sys.executable, "-m", "oscar_kit.cli", "info"], capture_output=True, text=True, check=True
     )
     assert "oscar6: 6 joints" in result.stdout
+
+
+def test_evaluate_json_is_one_object_on_stdout() -> None:
+    import json
+
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "oscar_kit.cli",
+            "evaluate",
+            "--baseline",
+            "dls",
+            "--mode",
+            "hand",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    report = json.loads(result.stdout)
+    assert report["controller"] == "dls" and report["n_trials"] == 587
+    assert report["pct_collision"] == pytest.approx(10.562, abs=1e-3)
+
+
+def test_evaluate_table(capsys) -> None:
+    assert main(["evaluate", "--baseline", "dls", "--mode", "hand"]) == 0
+    out = capsys.readouterr().out
+    assert "collisions" in out and "10.6 %" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["evaluate", "--baseline", "rrt"], "unknown baseline 'rrt'; valid baselines are: 'dls'"),
+        (["evaluate", "--baseline", "dls", "--mode", "arm"], "valid modes are: 'hand', 'full_arm'"),
+        (["evaluate", "--controller", "/no/such.npz"], "network file not found"),
+    ],
+)
+def test_cli_errors_are_one_line_exit_2(argv, message) -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "oscar_kit.cli", *argv], capture_output=True, text=True
+    )
+    assert result.returncode == 2
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert result.stdout == ""

@@ -109,6 +109,42 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_evolve(args: argparse.Namespace) -> int:
+    import json
+
+    from oscar_kit.collision import check_mode
+    from oscar_kit.evolution import EvolutionConfig, EvolutionRun, generations_to
+
+    config = EvolutionConfig(
+        stage=args.stage,
+        generations=args.generations,
+        seed=args.seed,
+        mode=check_mode(args.mode),
+        checkpoint_every=args.checkpoint_every,
+        primary_path=args.primary,
+        workers=args.workers,
+    )
+    run = EvolutionRun(config, args.out, progress=not args.json)
+    result = run.run(resume=args.resume)
+    summary = {
+        "out": str(result.out_dir),
+        "best_generation": result.best_generation,
+        "generations_to_10cm": generations_to(result.history, 10.0),
+        "best_test": result.best.metadata.get("test", {}),
+        "wall_time_s": result.history[-1]["wall_time_s"],
+        "final_report": None if result.final_report is None else result.final_report.to_dict(),
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        if result.final_report is not None:
+            _print_report_table(
+                result.final_report.table(), f"best network (generation {result.best_generation})"
+            )
+        print(f"wrote {result.out_dir}/best.npz, history.csv, history.json, final_report.json")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``oscar-kit``."""
     parser = argparse.ArgumentParser(
@@ -129,6 +165,19 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seed", type=int, default=0, help="seed of the start configurations")
     ev.add_argument("--json", action="store_true", help="print the report as one JSON object")
     ev.set_defaults(func=_cmd_evaluate)
+
+    evo = sub.add_parser("evolve", help="evolve primary or secondary networks with SANE")
+    evo.add_argument("--stage", choices=("primary", "secondary"), default="primary")
+    evo.add_argument("--primary", metavar="PATH", help="fixed primary network (secondary stage)")
+    evo.add_argument("--generations", type=int, default=200)
+    evo.add_argument("--seed", type=int, default=0)
+    evo.add_argument("--mode", default="hand", help="collision mode: hand (paper) or full_arm")
+    evo.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    evo.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.npz")
+    evo.add_argument("--checkpoint-every", type=int, default=10, metavar="N")
+    evo.add_argument("--workers", type=int, default=1, help="worker processes for rollouts")
+    evo.add_argument("--json", action="store_true", help="print a JSON summary only")
+    evo.set_defaults(func=_cmd_evolve)
     return parser
 
 

@@ -93,6 +93,53 @@ class Controller(Protocol):
         ...
 
 
+class TwoStageController:
+    """The paper's primary-then-secondary control (§4.1): the primary moves the arm until it
+    stops or has made ``max_primary_moves`` moves, then the secondary takes over from there
+    for at most ``max_secondary_moves`` moves.
+
+    Run it in a task whose step limit admits the larger (primary) step and whose ``max_moves``
+    is at least the sum of both budgets. :attr:`switch_move` is the move at which the secondary
+    took over in the last trial (``None`` if it never did).
+    """
+
+    name = "primary+secondary"
+
+    def __init__(
+        self,
+        primary: Controller,
+        secondary: Controller,
+        max_primary_moves: int = 40,
+        max_secondary_moves: int = 40,
+    ) -> None:
+        self.primary = primary
+        self.secondary = secondary
+        self.max_primary_moves = max_primary_moves
+        self.max_secondary_moves = max_secondary_moves
+        self.step_limit_deg = float(getattr(primary, "step_limit_deg", PRIMARY_STEP_DEG))
+        self.switch_move: int | None = None
+
+    def reset(self) -> None:
+        """Start a trial in the primary stage."""
+        self.switch_move = None
+        for stage in (self.primary, self.secondary):
+            reset = getattr(stage, "reset", None)
+            if callable(reset):
+                reset()
+
+    def act(self, observation: Observation) -> Action:
+        """Primary until it stops or runs out of moves, then secondary."""
+        if self.switch_move is None:
+            if observation.move < self.max_primary_moves:
+                action = self.primary.act(observation)
+                if not action.stop:
+                    return action
+            self.switch_move = observation.move
+        if observation.move - self.switch_move >= self.max_secondary_moves:
+            return Action.halt(3)
+        return self.secondary.act(observation)
+
+
 def decode_action(outputs: npt.ArrayLike, step_limit_rad: float) -> Action:
     """The :class:`Action` of a 7-vector of output activations in SPEC §4 order.
 
@@ -150,6 +197,7 @@ __all__ = [
     "Action",
     "Controller",
     "Observation",
+    "TwoStageController",
     "decode_action",
     "validate_action",
 ]

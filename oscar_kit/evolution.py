@@ -1,0 +1,606 @@
+"""Evolution runs: the paper's primary and secondary stages with histories and checkpoints.
+
+A run evolves one stage with :class:`~oscar_kit.sane.HierarchicalSANE` (SPEC §6):
+
+* every generation each blueprint's network is evaluated once, on a training target, a paper
+  placement and a start drawn from ``default_rng([seed, generation, 2, index])`` (the paper's
+  noisy single-trial fitness = the score);
+* the generation's best network is tested on the 50 test targets, each with a placement and a
+  start drawn once per run from ``default_rng([seed, 3, i])``; the overall best by that test
+  (lowest mean final distance) is kept;
+* at the end the overall best is evaluated on the full SPEC §5 protocol.
+
+Secondary stage: each trial first runs the fixed primary network (5° steps) until it stops, then
+the secondary (1° steps) from there; the secondary's fitness is its score measured from where
+it started, and its test distances are those of the combined controller.
+
+Every random draw derives from ``(seed, generation, stream, index)``, so a run killed and
+resumed from a checkpoint (``resume=True``) produces exactly the history of an uninterrupted
+run; checkpoints are written atomically (a temporary file renamed over the old one). The
+history's ``wall_time_s`` column is the only one that differs between two runs of one seed.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.collision import Mode, check_mode
+from oscar_kit.controller import PRIMARY_STEP_DEG, SECONDARY_STEP_DEG, TwoStageController
+from oscar_kit.errors import FileFormatError, InvalidArgument
+from oscar_kit.evaluation import Report, evaluate
+from oscar_kit.network import ControllerNetwork
+from oscar_kit.robot import Oscar6
+from oscar_kit.sane import HierarchicalSANE, NetworkBatch, SANEParams, SANEState
+from oscar_kit.sane.operators import ranking
+from oscar_kit.scene import N_PAPER_PLACEMENTS, paper_scene
+from oscar_kit.targets import paper_targets
+from oscar_kit.task import MAX_MOVES, OUTCOMES, ReachTask
+
+FloatArray = npt.NDArray[np.float64]
+STAGES = ("primary", "secondary")
+CHECKPOINT = "checkpoint.npz"
+HISTORY_COLUMNS = (
+    "generation",
+    "best_train_score",
+    "mean_train_score",
+    "test_mean_distance_cm",
+    "test_pct_within_10cm",
+    "test_pct_collision",
+    "best_so_far_mean_distance_cm",
+    "best_so_far_pct_within_10cm",
+    "best_so_far_pct_collision",
+    "evaluations",
+    "moves",
+    "wall_time_s",
+)
+_STREAM_TRAIN = 2
+_STREAM_TEST = 3
+_FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class EvolutionConfig:
+    """Settings of one evolution run.
+
+    Attributes:
+        stage: ``"primary"`` (5° steps) or ``"secondary"`` (1° steps, after a fixed primary).
+        generations: Number of generations.
+        seed: Seed of everything random in the run.
+        mode: Collision mode, ``"hand"`` (paper) or ``"full_arm"``.
+        params: SANE parameters (SPEC §6 defaults).
+        checkpoint_every: Write a checkpoint every this many generations (and at the end).
+        max_moves: Moves per stage per trial.
+        primary_path: The fixed primary network (secondary stage only).
+        final_protocol: Evaluate the overall best on the full SPEC §5 protocol at the end.
+        workers: Worker processes for the rollouts (1 = in this process).
+    """
+
+    stage: str = "primary"
+    generations: int = 200
+    seed: int = 0
+    mode: Mode = "hand"
+    params: SANEParams = field(default_factory=SANEParams)
+    checkpoint_every: int = 10
+    max_moves: int = MAX_MOVES
+    primary_path: str | None = None
+    final_protocol: bool = True
+    workers: int = 1
+
+    def __post_init__(self) -> None:
+        if self.stage not in STAGES:
+            raise InvalidArgument(f"stage must be one of {STAGES}, got {self.stage!r}")
+        check_mode(self.mode)
+        if self.stage == "secondary" and self.primary_path is None:
+            raise InvalidArgument("the secondary stage needs primary_path (a primary network .npz)")
+        for name in ("generations", "checkpoint_every", "max_moves", "workers"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InvalidArgument(f"{name} must be a positive integer, got {value!r}")
+
+    @property
+    def step_limit_deg(self) -> float:
+        """The evolving stage's step limit [deg]."""
+        return PRIMARY_STEP_DEG if self.stage == "primary" else SECONDARY_STEP_DEG
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable settings."""
+        out = asdict(self)
+        out["params"] = self.params.to_dict()
+        return out
+
+    def same_run(self, other: dict[str, Any]) -> bool:
+        """Whether a saved config describes the same run (``generations`` may differ)."""
+        mine = self.to_dict()
+        theirs = dict(other)
+        for key in ("generations", "checkpoint_every", "final_protocol", "workers"):
+            mine.pop(key, None)
+            theirs.pop(key, None)
+        return mine == theirs
+
+
+@dataclass(frozen=True, eq=False)
+class TrialSet:
+    """Trials as arrays: placement index, start configuration [rad], target [m]."""
+
+    placement: npt.NDArray[np.int64]
+    start_q: FloatArray
+    target: FloatArray
+
+    def __len__(self) -> int:
+        return len(self.placement)
+
+
+@dataclass(frozen=True, eq=False)
+class Outcomes:
+    """Results of a set of trials (one row per trial)."""
+
+    score: FloatArray
+    final_distance_cm: FloatArray
+    outcome: npt.NDArray[np.int64]
+    moves: npt.NDArray[np.int64]
+    final_q: FloatArray
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a finished run produced."""
+
+    out_dir: Path
+    history: list[dict[str, float]]
+    best: ControllerNetwork
+    best_generation: int
+    final_report: Report | None
+    state: SANEState
+
+
+class TrialRunner:
+    """Runs networks on trials in this process (one ``ReachTask`` per placement).
+
+    Args:
+        robot: The arm.
+        mode: Collision mode.
+        max_moves: Moves per stage.
+        primary: The fixed primary network for secondary-stage trials.
+    """
+
+    def __init__(
+        self,
+        robot: Oscar6,
+        mode: Mode,
+        max_moves: int = MAX_MOVES,
+        primary: ControllerNetwork | None = None,
+    ) -> None:
+        self.robot = robot
+        self.mode = mode
+        self.max_moves = max_moves
+        self.primary = primary
+        self._tasks: dict[tuple[int, float], ReachTask] = {}
+
+    def task(self, placement: int, step_limit_deg: float) -> ReachTask:
+        """The (cached) task of a placement and step limit."""
+        key = (placement, step_limit_deg)
+        if key not in self._tasks:
+            self._tasks[key] = ReachTask(
+                self.robot, paper_scene(placement), self.mode, self.max_moves, step_limit_deg
+            )
+        return self._tasks[key]
+
+    def run(self, networks: Sequence[ControllerNetwork], trials: TrialSet) -> Outcomes:
+        """Network ``i`` on trial ``i``; secondary networks start where the primary stopped."""
+        n = len(trials)
+        out = Outcomes(
+            np.zeros(n),
+            np.zeros(n),
+            np.zeros(n, np.int64),
+            np.zeros(n, np.int64),
+            np.zeros((n, self.robot.nq)),
+        )
+        for i, net in enumerate(networks):
+            k = int(trials.placement[i])
+            start = trials.start_q[i]
+            moves = 0
+            if net.stage == "secondary":
+                if self.primary is None:
+                    raise InvalidArgument("secondary trials need the fixed primary network")
+                first = self.task(k, PRIMARY_STEP_DEG).rollout(
+                    self.primary, start, trials.target[i]
+                )
+                start, moves = first.q[-1], first.moves
+            ep = self.task(k, net.step_limit_deg).rollout(net, start, trials.target[i])
+            out.score[i] = ep.score
+            out.final_distance_cm[i] = ep.final_distance_cm
+            out.outcome[i] = OUTCOMES.index(ep.outcome)
+            out.moves[i] = moves + ep.moves
+            out.final_q[i] = ep.q[-1]
+        return out
+
+
+def sample_trials(
+    robot: Oscar6, targets: FloatArray, rngs: Sequence[np.random.Generator], runner: TrialRunner
+) -> TrialSet:
+    """One trial per generator: a random placement and target valid together, a random start."""
+    placements, starts, chosen = [], [], []
+    for rng in rngs:
+        while True:
+            k = int(rng.integers(N_PAPER_PLACEMENTS))
+            target = targets[int(rng.integers(len(targets)))]
+            task = runner.task(k, PRIMARY_STEP_DEG)
+            if task.valid_target(target):
+                break
+        placements.append(k)
+        chosen.append(target)
+        starts.append(task.sample_start(rng))
+    return TrialSet(np.array(placements, np.int64), np.array(starts), np.array(chosen))
+
+
+def training_trials(
+    robot: Oscar6, config: EvolutionConfig, generation: int, runner: TrialRunner
+) -> TrialSet:
+    """The generation's training trials, one per blueprint."""
+    rngs = [
+        np.random.default_rng([config.seed, generation, _STREAM_TRAIN, i])
+        for i in range(config.params.n_blueprints)
+    ]
+    return sample_trials(robot, paper_targets().train, rngs, runner)
+
+
+def test_trials(robot: Oscar6, seed: int, runner: TrialRunner) -> TrialSet:
+    """The run's 50 test trials (one per test target, placement and start fixed per run)."""
+    test = paper_targets().test
+    placements, starts = [], []
+    for i, target in enumerate(test):
+        rng = np.random.default_rng([seed, _STREAM_TEST, i])
+        while True:
+            k = int(rng.integers(N_PAPER_PLACEMENTS))
+            task = runner.task(k, PRIMARY_STEP_DEG)
+            if task.valid_target(target):
+                break
+        placements.append(k)
+        starts.append(task.sample_start(rng))
+    return TrialSet(np.array(placements, np.int64), np.array(starts), test.copy())
+
+
+def git_revision() -> str:
+    """The source tree's git commit, or ``"unknown"``."""
+    try:
+        root = Path(__file__).resolve().parent.parent
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5
+        )
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+class EvolutionRun:
+    """One evolution run writing into ``out_dir``.
+
+    Args:
+        config: The run's settings.
+        out_dir: Output folder (created); holds ``checkpoint.npz``, ``history.csv``,
+            ``history.json``, ``best.npz``, ``config.json`` and ``final_report.json``.
+        robot: The arm (the default OSCAR-6 if omitted).
+        progress: Show a progress bar on stderr.
+        command: The command line recorded as provenance in the saved network.
+    """
+
+    def __init__(
+        self,
+        config: EvolutionConfig,
+        out_dir: str | Path,
+        *,
+        robot: Oscar6 | None = None,
+        progress: bool = True,
+        command: str | None = None,
+    ) -> None:
+        self.config = config
+        self.out_dir = Path(out_dir)
+        self.robot = Oscar6() if robot is None else robot
+        self.progress = progress
+        self.command = " ".join(sys.argv) if command is None else command
+        self.sane = HierarchicalSANE(config.params)
+        self.primary: ControllerNetwork | None = None
+        if config.stage == "secondary" and config.primary_path is not None:
+            self.primary = ControllerNetwork.load(config.primary_path)
+            if self.primary.stage != "primary":
+                raise InvalidArgument(f"{config.primary_path!r} is a {self.primary.stage} network")
+        self.runner = TrialRunner(self.robot, config.mode, config.max_moves, self.primary)
+        self._test = test_trials(self.robot, config.seed, self.runner)
+
+    # ------------------------------------------------------------------ pieces
+    def _network(self, batch: NetworkBatch, index: int) -> ControllerNetwork:
+        return batch.network(index, self.config.stage)
+
+    def evaluate_generation(self, batch: NetworkBatch, generation: int) -> Outcomes:
+        """Each network of the generation on its own training trial."""
+        trials = training_trials(self.robot, self.config, generation, self.runner)
+        nets = [self._network(batch, i) for i in range(len(batch))]
+        return self.runner.run(nets, trials)
+
+    def test(self, net: ControllerNetwork) -> Outcomes:
+        """A network on the run's 50 test trials (for a secondary: after the primary)."""
+        return self.runner.run([net] * len(self._test), self._test)
+
+    def final_evaluation(self, net: ControllerNetwork) -> Report:
+        """The SPEC §5 protocol for a network (a secondary runs after the fixed primary)."""
+        if net.stage == "secondary" and self.primary is not None:
+            staged = TwoStageController(
+                self.primary, net, self.config.max_moves, self.config.max_moves
+            )
+            return evaluate(
+                staged,
+                self.config.mode,
+                seed=0,
+                robot=self.robot,
+                max_moves=2 * self.config.max_moves,
+                step_limit_deg=PRIMARY_STEP_DEG,
+            )
+        return evaluate(
+            net, self.config.mode, seed=0, robot=self.robot, max_moves=self.config.max_moves
+        )
+
+    def _metadata(self, generation: int, test: dict[str, float]) -> dict[str, Any]:
+        from oscar_kit import __version__
+
+        return {
+            "name": f"sane-{self.config.stage}-{self.config.mode}-seed{self.config.seed}",
+            "stage": self.config.stage,
+            "step_limit_deg": self.config.step_limit_deg,
+            "mode": self.config.mode,
+            "seed": self.config.seed,
+            "generation": generation,
+            "test": test,
+            "primary": self.config.primary_path,
+            "provenance": {
+                "command": self.command,
+                "oscar_kit_version": __version__,
+                "git": git_revision(),
+            },
+        }
+
+    # ------------------------------------------------------------------ files
+    def _save_checkpoint(
+        self,
+        state: SANEState,
+        history: list[dict[str, float]],
+        best: ControllerNetwork | None,
+        best_generation: int,
+        best_metrics: dict[str, float],
+        elapsed: float,
+    ) -> None:
+        arrays = {f"sane_{k}": v for k, v in state.to_arrays().items()}
+        if best is not None:
+            arrays["best_labels"] = best.labels
+            arrays["best_weights"] = best.weights
+        meta = {
+            "format": "oscar_kit.EvolutionCheckpoint",
+            "version": _FORMAT_VERSION,
+            "config": self.config.to_dict(),
+            "history": history,
+            "best_generation": best_generation,
+            "best_metrics": best_metrics,
+            "elapsed_s": elapsed,
+        }
+        tmp = self.out_dir / (CHECKPOINT + ".tmp.npz")
+        arrays["meta"] = np.array(json.dumps(meta))
+        np.savez(tmp, **arrays)  # type: ignore[arg-type]
+        os.replace(tmp, self.out_dir / CHECKPOINT)
+
+    def _load_checkpoint(
+        self,
+    ) -> tuple[
+        SANEState, list[dict[str, float]], ControllerNetwork | None, int, dict[str, float], float
+    ]:
+        path = self.out_dir / CHECKPOINT
+        if not path.is_file():
+            raise FileFormatError(f"no checkpoint to resume from: {str(path)!r}")
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            if (
+                meta.get("format") != "oscar_kit.EvolutionCheckpoint"
+                or meta.get("version") != _FORMAT_VERSION
+            ):
+                raise FileFormatError(
+                    f"{str(path)!r} is not an oscar_kit evolution checkpoint (v{_FORMAT_VERSION})"
+                )
+            if not self.config.same_run(meta["config"]):
+                raise InvalidArgument(
+                    f"the checkpoint in {str(self.out_dir)!r} belongs to another run "
+                    f"({meta['config']}); use another --out or the same settings"
+                )
+            state = SANEState.from_arrays(data, prefix="sane_")
+            best = None
+            if "best_labels" in data.files:
+                best = ControllerNetwork(
+                    np.array(data["best_labels"]),
+                    np.array(data["best_weights"]),
+                    self.config.stage,
+                    self._metadata(meta["best_generation"], meta["best_metrics"]),
+                )
+        return (
+            state,
+            meta["history"],
+            best,
+            int(meta["best_generation"]),
+            meta["best_metrics"],
+            float(meta["elapsed_s"]),
+        )
+
+    def _write_history(self, history: list[dict[str, float]]) -> None:
+        _atomic_write_text(self.out_dir / "history.json", json.dumps(history, indent=1))
+        tmp = self.out_dir / "history.csv.tmp"
+        with tmp.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(HISTORY_COLUMNS))
+            writer.writeheader()
+            writer.writerows(history)
+        os.replace(tmp, self.out_dir / "history.csv")
+
+    # ------------------------------------------------------------------ loop
+    def run(
+        self,
+        resume: bool = False,
+        callbacks: Sequence[Callable[[dict[str, float]], None]] = (),
+        stop_after: int | None = None,
+    ) -> RunResult:
+        """Evolve to ``config.generations`` generations (continuing a checkpoint if ``resume``).
+
+        ``stop_after`` ends the loop after that many generations of this call (without the final
+        evaluation): it stands for a killed run in tests.
+        """
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        _atomic_write_text(
+            self.out_dir / "config.json", json.dumps(self.config.to_dict(), indent=1)
+        )
+        cfg = self.config
+        best: ControllerNetwork | None = None
+        best_generation = -1
+        best_metrics: dict[str, float] = {}
+        history: list[dict[str, float]] = []
+        elapsed = 0.0
+        if resume and (self.out_dir / CHECKPOINT).is_file():
+            state, history, best, best_generation, best_metrics, elapsed = self._load_checkpoint()
+        elif resume:
+            raise FileFormatError(f"--resume: no checkpoint in {str(self.out_dir)!r}")
+        else:
+            state = self.sane.init(np.random.default_rng([cfg.seed, 0, 0]))
+        evaluations = int(history[-1]["evaluations"]) if history else 0
+        moves = int(history[-1]["moves"]) if history else 0
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=cfg.generations,
+                initial=state.generation,
+                desc=f"evolve {cfg.stage}/{cfg.mode}",
+                unit="gen",
+                file=sys.stderr,
+            )
+        started = time.perf_counter() - elapsed
+        done_here = 0
+        while state.generation < cfg.generations:
+            g = state.generation
+            batch = self.sane.ask(state)
+            train = self.evaluate_generation(batch, g)
+            fitness = train.score
+            champion = int(ranking(fitness)[0])
+            net = self._network(batch, champion)
+            tested = self.test(net)
+            metrics = {
+                "mean_distance_cm": float(tested.final_distance_cm.mean()),
+                "pct_within_10cm": float(100 * np.mean(tested.final_distance_cm < 10.0)),
+                "pct_collision": float(
+                    100 * np.mean(tested.outcome == OUTCOMES.index("collision"))
+                ),
+            }
+            if best is None or metrics["mean_distance_cm"] < best_metrics["mean_distance_cm"]:
+                best = replace_network(net, self._metadata(g, metrics))
+                best_generation, best_metrics = g, metrics
+            evaluations += len(fitness) + len(self._test)
+            moves += int(train.moves.sum() + tested.moves.sum())
+            row = {
+                "generation": g,
+                "best_train_score": float(fitness[champion]),
+                "mean_train_score": float(np.nanmean(fitness)),
+                "test_mean_distance_cm": metrics["mean_distance_cm"],
+                "test_pct_within_10cm": metrics["pct_within_10cm"],
+                "test_pct_collision": metrics["pct_collision"],
+                "best_so_far_mean_distance_cm": best_metrics["mean_distance_cm"],
+                "best_so_far_pct_within_10cm": best_metrics["pct_within_10cm"],
+                "best_so_far_pct_collision": best_metrics["pct_collision"],
+                "evaluations": evaluations,
+                "moves": moves,
+                "wall_time_s": time.perf_counter() - started,
+            }
+            history.append(row)
+            state = self.sane.tell(state, fitness, np.random.default_rng([cfg.seed, g, 1]))
+            for callback in callbacks:
+                callback(row)
+            if bar is not None:
+                bar.set_postfix(best_cm=f"{best_metrics['mean_distance_cm']:.1f}", refresh=False)
+                bar.update(1)
+            done_here += 1
+            last = state.generation == cfg.generations
+            if (
+                last
+                or state.generation % cfg.checkpoint_every == 0
+                or (stop_after and done_here >= stop_after)
+            ):
+                self._save_checkpoint(
+                    state,
+                    history,
+                    best,
+                    best_generation,
+                    best_metrics,
+                    time.perf_counter() - started,
+                )
+                self._write_history(history)
+            if stop_after is not None and done_here >= stop_after and not last:
+                if bar is not None:
+                    bar.close()
+                if best is None:
+                    raise InvalidArgument("the run has no generations to report")
+                return RunResult(self.out_dir, history, best, best_generation, None, state)
+        if bar is not None:
+            bar.close()
+        if best is None:
+            raise InvalidArgument("the run has no generations to report")
+        best.save(self.out_dir / "best.npz")
+        report = None
+        if cfg.final_protocol:
+            report = self.final_evaluation(best)
+            _atomic_write_text(
+                self.out_dir / "final_report.json", json.dumps(report.to_dict(), indent=1)
+            )
+        self._write_history(history)
+        return RunResult(self.out_dir, history, best, best_generation, report, state)
+
+
+def replace_network(net: ControllerNetwork, metadata: dict[str, Any]) -> ControllerNetwork:
+    """A copy of ``net`` with new metadata."""
+    return ControllerNetwork(net.labels.copy(), net.weights.copy(), net.stage, metadata)
+
+
+def generations_to(history: Sequence[dict[str, float]], threshold_cm: float = 10.0) -> int | None:
+    """First generation whose best-so-far mean test distance is below ``threshold_cm``."""
+    for row in history:
+        if row["best_so_far_mean_distance_cm"] < threshold_cm:
+            return int(row["generation"])
+    return None
+
+
+__all__ = [
+    "CHECKPOINT",
+    "HISTORY_COLUMNS",
+    "STAGES",
+    "EvolutionConfig",
+    "EvolutionRun",
+    "Outcomes",
+    "RunResult",
+    "TrialRunner",
+    "TrialSet",
+    "generations_to",
+    "git_revision",
+    "replace_network",
+    "sample_trials",
+    "test_trials",
+    "training_trials",
+]

@@ -1,0 +1,121 @@
+"""Evolution runs: histories, checkpoints, exact resume, the secondary stage, the CLI."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from oscar_kit.errors import InvalidArgument
+from oscar_kit.evolution import HISTORY_COLUMNS, EvolutionConfig, EvolutionRun, generations_to
+from oscar_kit.network import ControllerNetwork
+from oscar_kit.sane import SANEParams
+
+SMALL = SANEParams(n_neurons=80, n_blueprints=20, n_hidden=16, n_genes=12)
+
+
+def _config(**kw) -> EvolutionConfig:
+    base = dict(generations=6, seed=3, params=SMALL, checkpoint_every=2, final_protocol=False)
+    base.update(kw)
+    return EvolutionConfig(**base)
+
+
+def _strip(history):
+    return [{k: v for k, v in row.items() if k != "wall_time_s"} for row in history]
+
+
+def test_history_files_and_best(robot, tmp_path) -> None:
+    result = EvolutionRun(_config(), tmp_path / "run", robot=robot, progress=False).run()
+    assert len(result.history) == 6
+    assert set(result.history[0]) == set(HISTORY_COLUMNS)
+    best_so_far = [r["best_so_far_mean_distance_cm"] for r in result.history]
+    assert all(b <= a for a, b in itertools.pairwise(best_so_far))
+    assert min(r["test_mean_distance_cm"] for r in result.history) == best_so_far[-1]
+    assert result.history[-1]["evaluations"] == 6 * (20 + 50)
+    for name in ("best.npz", "history.csv", "history.json", "checkpoint.npz", "config.json"):
+        assert (tmp_path / "run" / name).is_file()
+    best = ControllerNetwork.load(tmp_path / "run" / "best.npz")
+    assert best.stage == "primary" and best.metadata["seed"] == 3
+    assert best.metadata["provenance"]["git"]
+    assert json.loads((tmp_path / "run" / "history.json").read_text())[0]["generation"] == 0
+    # The best network's recorded test numbers are reproducible from the saved file.
+    run = EvolutionRun(_config(), tmp_path / "other", robot=robot, progress=False)
+    tested = run.test(best)
+    assert float(tested.final_distance_cm.mean()) == pytest.approx(best_so_far[-1], abs=1e-12)
+
+
+def test_same_seed_identical_history_and_resume_is_exact(robot, tmp_path) -> None:
+    full = EvolutionRun(_config(), tmp_path / "a", robot=robot, progress=False).run()
+    again = EvolutionRun(_config(), tmp_path / "b", robot=robot, progress=False).run()
+    assert _strip(full.history) == _strip(again.history)
+    assert full.state.equals(again.state)
+    # Killed after 3 generations (a checkpoint at generation 3), then resumed.
+    killed = EvolutionRun(_config(), tmp_path / "c", robot=robot, progress=False)
+    partial = killed.run(stop_after=3)
+    assert len(partial.history) == 3
+    resumed = EvolutionRun(_config(), tmp_path / "c", robot=robot, progress=False).run(resume=True)
+    assert _strip(resumed.history) == _strip(full.history)
+    assert resumed.state.equals(full.state)
+    assert np.array_equal(resumed.best.weights, full.best.weights)
+    other = EvolutionRun(_config(seed=4), tmp_path / "d", robot=robot, progress=False).run()
+    assert _strip(other.history) != _strip(full.history)
+
+
+def test_resume_refuses_another_run(robot, tmp_path) -> None:
+    EvolutionRun(_config(), tmp_path / "a", robot=robot, progress=False).run(stop_after=2)
+    with pytest.raises(InvalidArgument, match="belongs to another run"):
+        EvolutionRun(_config(seed=9), tmp_path / "a", robot=robot, progress=False).run(resume=True)
+
+
+def test_secondary_stage_starts_after_the_primary(robot, tmp_path) -> None:
+    primary = EvolutionRun(
+        _config(generations=2), tmp_path / "p", robot=robot, progress=False
+    ).run()
+    cfg = _config(stage="secondary", generations=2, primary_path=str(tmp_path / "p" / "best.npz"))
+    run = EvolutionRun(cfg, tmp_path / "s", robot=robot, progress=False)
+    result = run.run()
+    assert result.best.stage == "secondary" and result.best.step_limit_deg == 1.0
+    # Secondary test distances are those of primary-then-secondary.
+    prim_only = run.test(primary.best)
+    assert len(prim_only.score) == 50
+    with pytest.raises(InvalidArgument, match="primary_path"):
+        EvolutionConfig(stage="secondary")
+
+
+def test_generations_to() -> None:
+    rows = [
+        {"best_so_far_mean_distance_cm": d, "generation": g} for g, d in enumerate([30, 12, 9, 8])
+    ]
+    assert generations_to(rows, 10.0) == 2
+    assert generations_to(rows, 5.0) is None
+
+
+def test_cli_evolve_and_resume(tmp_path) -> None:
+    out = tmp_path / "cli"
+    cmd = [
+        sys.executable,
+        "-m",
+        "oscar_kit.cli",
+        "evolve",
+        "--generations",
+        "2",
+        "--seed",
+        "1",
+        "--out",
+        str(out),
+        "--json",
+    ]
+    result = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=600)
+    summary = json.loads(result.stdout)
+    assert summary["best_generation"] in (0, 1)
+    assert summary["final_report"]["n_trials"] == 587
+    again = subprocess.run(
+        [*cmd, "--resume"], capture_output=True, text=True, check=True, timeout=600
+    )
+    assert json.loads(again.stdout)["best_generation"] == summary["best_generation"]
+    bad = subprocess.run([*cmd[:-1], "--stage", "secondary"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "primary_path" in bad.stderr

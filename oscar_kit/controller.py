@@ -6,6 +6,13 @@ the paper's 9 inputs (:attr:`Observation.vector`, target − hand in cm capped t
 the six proximity sensors in cm) and, for model-based controllers such as the DLS baseline, the
 joint configuration and the hand and target positions in SI units.
 
+The target offset is expressed in the **end-effector camera frame**: the paper's input is
+"camera-based" and its camera sits in the end effector (§4), and SPEC §4 names no frame. The
+choice matters: a single fixed linear map from camera-frame offset to joint steps moves the
+hand toward the target in 99.6% of (configuration, direction) pairs of the reach space and is a
+descent direction for every error in 83% of configurations, against 17% for world-axis offsets
+(``docs/evolution_findings.md``). The proximity sensors stay on world axes (SPEC §3).
+
 Networks read only :attr:`Observation.vector`; the DLS baseline reads only ``q`` and the
 positions (it never looks at the sensors).
 """
@@ -13,7 +20,7 @@ positions (it never looks at the sensors).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -42,6 +49,8 @@ class Observation:
         target: Target position in the world frame [m], shape (3,).
         sensors_cm: The six proximity sensors (world −x, +x, −y, +y, +z, −z) [cm].
         move: Number of moves made so far in this trial.
+        camera_rotation: Orientation of the end-effector camera frame in the world (3x3,
+            columns = camera axes); the identity gives world-axis offsets.
     """
 
     q: FloatArray
@@ -49,11 +58,18 @@ class Observation:
     target: FloatArray
     sensors_cm: FloatArray
     move: int
+    camera_rotation: FloatArray = field(default_factory=lambda: np.eye(3))
+
+    @property
+    def offset_camera_m(self) -> FloatArray:
+        """Target − hand in the camera frame [m], uncapped."""
+        return (self.target - self.hand) @ self.camera_rotation
 
     @property
     def offset_cm(self) -> FloatArray:
-        """Target − hand [cm], each component capped to ±10 cm (the paper's visual input)."""
-        return np.clip((self.target - self.hand) * 100.0, -TARGET_CAP_CM, TARGET_CAP_CM)
+        """Target − hand in the camera frame [cm], each component capped to ±10 cm (the
+        paper's visual input)."""
+        return np.clip(self.offset_camera_m * 100.0, -TARGET_CAP_CM, TARGET_CAP_CM)
 
     @property
     def vector(self) -> FloatArray:

@@ -26,6 +26,7 @@ FloatArray = npt.NDArray[np.float64]
 ShapeKind = Literal["sphere", "cylinder", "box", "mesh"]
 
 DEFAULT_HAND_FRAME = "hand"
+DEFAULT_CAMERA_FRAME = "camera"
 DEFAULT_CONTROLLED = ("joint1", "joint2", "joint3")
 
 
@@ -125,6 +126,8 @@ class Oscar6:
         urdf_path: URDF file; defaults to the shipped ``oscar6.urdf``.
         hand_frame: Frame whose origin is the hand position (the centre of the hand sphere).
         controlled: Names of the joints a reach controller moves (default joints 1-3).
+        camera_frame: The end-effector camera frame, in which controllers see the target
+            (falls back to ``hand_frame`` if the URDF has no such frame).
 
     Raises:
         URDFError: The file is missing, cannot be parsed, or has joints other than 1-DoF.
@@ -137,6 +140,7 @@ class Oscar6:
         *,
         hand_frame: str = DEFAULT_HAND_FRAME,
         controlled: tuple[str, ...] = DEFAULT_CONTROLLED,
+        camera_frame: str = DEFAULT_CAMERA_FRAME,
     ) -> None:
         path = default_urdf_path() if urdf_path is None else Path(urdf_path)
         if not path.is_file():
@@ -178,6 +182,8 @@ class Oscar6:
             raise UnknownFrame(hand_frame, self.link_names)
         self.hand_frame = hand_frame
         self._hand_id = self.model.getFrameId(hand_frame)
+        self.camera_frame = camera_frame if camera_frame in self.frame_names else hand_frame
+        self._camera_id = self.model.getFrameId(self.camera_frame)
         for joint in controlled:
             if joint not in self.joint_names:
                 raise UnknownFrame(joint, self.joint_names)
@@ -290,6 +296,11 @@ class Oscar6:
         self.update(q)
         return np.array(self.data.oMf[self._hand_id].translation)
 
+    def camera_rotation(self, q: npt.ArrayLike) -> FloatArray:
+        """Orientation of the camera frame in the world (3x3, columns = camera axes)."""
+        self.update(q)
+        return np.array(self.data.oMf[self._camera_id].rotation)
+
     def frame_transform(self, q: npt.ArrayLike, frame: str) -> FloatArray:
         """World pose of ``frame`` as a 4x4 homogeneous matrix [m]."""
         fid = self.frame_id(frame)
@@ -336,4 +347,11 @@ class Oscar6:
         return f"Oscar6(urdf_path={str(self.urdf_path)!r}, nq={self.nq})"
 
 
-__all__ = ["DEFAULT_CONTROLLED", "DEFAULT_HAND_FRAME", "LinkShape", "Oscar6", "default_urdf_path"]
+__all__ = [
+    "DEFAULT_CAMERA_FRAME",
+    "DEFAULT_CONTROLLED",
+    "DEFAULT_HAND_FRAME",
+    "LinkShape",
+    "Oscar6",
+    "default_urdf_path",
+]

@@ -172,14 +172,20 @@ class ReachTask:
         self._lever = _max_lever_arms(robot, checker) if self.mode == "full_arm" else None
         self._full: CollisionChecker | None = checker if self.mode == "full_arm" else None
 
+    @property
+    def lever_arms_m(self) -> FloatArray | None:
+        """Per controlled joint, the bound [m] :meth:`substeps` uses (``None`` in hand mode)."""
+        return None if self._lever is None else self._lever.copy()
+
     # ------------------------------------------------------------------ rules
     def observe(self, q: FloatArray, target: FloatArray, move: int) -> Observation:
         """The observation at configuration ``q``."""
         q_ro = np.array(q)
         q_ro.setflags(write=False)
         hand = self.robot.hand_position(q)
+        rotation = self.robot.camera_rotation(q)
         sensors = self.checker.sensors.read_cm(hand)
-        return Observation(q_ro, hand, target, sensors, move)
+        return Observation(q_ro, hand, target, sensors, move, rotation)
 
     def substeps(self, dq: FloatArray) -> int:
         """Number of checks along a move of the controlled joints by ``dq`` [rad]."""

@@ -27,8 +27,11 @@ def neuron_fitness(
 ) -> FloatArray:
     """Each neuron's fitness: the mean score of the best ``top_k`` networks it took part in.
 
-    A neuron in no network gets 0. A neuron used twice by one network counts that network once.
-    A failed (NaN) network counts as -inf.
+    A neuron in no network gets ``min(0, worst finite network score)``: SPEC §6's "0 if none"
+    assumes scores of at least 0 (where 0 is the bottom); the reach score is negative when the
+    hand ends farther away than it started, and an unevaluated neuron must not outrank every
+    neuron that took part in such a network. A neuron used twice by one network counts that
+    network once. A failed (NaN) network counts as -inf.
     """
     n_networks = len(blueprints)
     member = np.zeros((n_networks, n_neurons), dtype=bool)
@@ -40,7 +43,9 @@ def neuron_fitness(
     counts = np.minimum(member.sum(axis=0), k)
     taken = np.arange(k)[:, None] < counts[None, :]
     total = np.where(taken, ordered[:k], 0.0).sum(axis=0)
-    return np.where(counts > 0, total / np.maximum(counts, 1), 0.0)
+    finite = network_fitness[np.isfinite(network_fitness)]
+    unused = min(0.0, float(finite.min())) if finite.size else 0.0
+    return np.where(counts > 0, total / np.maximum(counts, 1), unused)
 
 
 def choose_mates(n_top: int, rng: np.random.Generator) -> IntArray:

@@ -5,6 +5,7 @@ a Robot Arm*: Pinocchio kinematics of a URDF arm, python-fcl collisions against 
 obstacles, six hand proximity sensors, the paper's reach task and Hierarchical SANE.
 """
 
+from oscar_kit.budget import tutorial_budget
 from oscar_kit.collision import (
     MODES,
     Clearance,
@@ -68,4 +69,5 @@ __all__ = [
     "paper_scene",
     "paper_scenes",
     "paper_targets",
+    "tutorial_budget",
 ]

@@ -270,3 +270,30 @@ def test_params_validation() -> None:
         SANEParams(top_fraction=1.5)
     with pytest.raises(InvalidArgument, match="breeders make at most"):
         SANEParams(top_fraction=0.1, replace_fraction=0.5)
+
+
+def test_unused_neurons_rank_below_used_ones_with_negative_scores() -> None:
+    blueprints = np.array([[0, 1], [2, 3]])
+    f = np.array([-0.5, -2.0])  # both networks moved the hand away
+    nf = neuron_fitness(blueprints, f, n_neurons=6, top_k=5)
+    np.testing.assert_allclose(nf, [-0.5, -0.5, -2.0, -2.0, -2.0, -2.0])
+    order = ranking(nf)
+    assert order[:2].tolist() == [0, 1]  # the better network's neurons breed first
+    assert set(order[-4:].tolist()) == {2, 3, 4, 5}
+
+
+def test_sane_improves_a_deterministic_problem() -> None:
+    """Behaviour: on a fixed regression problem the best and median fitness improve."""
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-10, 10, (32, 9))
+    y = np.tanh(x[:, :7] / 5)
+
+    def fitness(nets, generation):
+        out = forward(nets.w_in[:, None], nets.w_out[:, None], x[None])
+        return -np.mean((out - y) ** 2, axis=(1, 2))
+
+    seen = []
+    sane = HierarchicalSANE()
+    sane.run(fitness, 30, seed=0, callbacks=[lambda g: seen.append(g.fitness)])
+    assert np.max(seen[-1]) > np.max(seen[0]) + 1.0
+    assert np.median(seen[-1]) > np.median(seen[0]) + 5.0

@@ -170,3 +170,19 @@ def test_sampled_starts_are_legal_and_in_the_reach_space(robot) -> None:
             assert task.scene.obstacle_distance(hand) >= 0.07
             assert in_reach_space(hand)
             assert np.all(q[3:] == 0.0)
+
+
+def test_observation_offset_is_in_the_camera_frame(robot, free_task) -> None:
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        q = free_task.sample_start(rng)
+        target = rng.uniform([0.3, -0.5, 0.1], [0.9, 0.5, 0.9])
+        obs = free_task.observe(q, target, 0)
+        rotation = robot.frame_transform(q, "camera")[:3, :3]
+        offset = rotation.T @ (target - robot.hand_position(q))
+        np.testing.assert_allclose(obs.offset_camera_m, offset, atol=1e-15)
+        np.testing.assert_allclose(obs.offset_cm, np.clip(offset * 100, -10, 10))
+        np.testing.assert_allclose(obs.vector[3:], obs.sensors_cm)
+    # Arm straight up: the camera frame is aligned with the world.
+    up = free_task.observe(robot.neutral(), np.array([0.0, 0.03, 1.80]), 0)
+    np.testing.assert_allclose(up.offset_cm, [0.0, 3.0, -4.0], atol=1e-12)

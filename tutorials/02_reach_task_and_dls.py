@@ -22,14 +22,17 @@ print("train", targets.train.shape, "test", targets.test.shape)
 task = ok.ReachTask(robot, ok.paper_scene(2), mode="hand")
 start = task.sample_start(np.random.default_rng(0))
 episode = task.rollout(DLSController(robot), start, targets.test[1])
-print(episode.outcome, episode.moves, "moves,",
-      f"{episode.start_distance_cm:.1f} cm -> {episode.final_distance_cm:.2f} cm, score {episode.score:.3f}")
+print(
+    f"{episode.outcome} after {episode.moves} moves: {episode.start_distance_cm:.1f} cm -> "
+    f"{episode.final_distance_cm:.2f} cm, score {episode.score:.3f}"
+)
 
 # %% [markdown]
 # ## Your own controller
 # Anything with `act(observation) -> Action` is a controller. `observation.vector` holds the
 # paper's 9 network inputs (target offset in the camera frame, capped at ±10 cm, then the six
 # sensors); `observation.q`, `.hand` and `.target` are there for model-based controllers.
+
 
 # %%
 class Greedy:

@@ -26,7 +26,7 @@ small = ok.tutorial_budget() == "small"
 sane = HierarchicalSANE()
 state = sane.init(np.random.default_rng(0))
 networks = sane.ask(state)
-print(len(networks), "networks; input weights", networks.w_in.shape, "output weights", networks.w_out.shape)
+print(len(networks), "networks; weights in", networks.w_in.shape, "out", networks.w_out.shape)
 state = sane.tell(state, np.random.default_rng(1).random(len(networks)), np.random.default_rng(2))
 print("generation", state.generation)
 
@@ -38,7 +38,9 @@ print("generation", state.generation)
 
 # %%
 params = SANEParams(n_neurons=200, n_blueprints=40) if small else SANEParams()
-config = EvolutionConfig(generations=3 if small else 30, seed=0, params=params, final_protocol=False)
+config = EvolutionConfig(
+    generations=3 if small else 30, seed=0, params=params, final_protocol=False
+)
 out = tempfile.mkdtemp(prefix="oscar_sane_")
 result = EvolutionRun(config, out, progress=False).run()
 for row in result.history:

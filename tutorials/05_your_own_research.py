@@ -27,6 +27,7 @@ checker = ok.CollisionChecker(robot, scene, mode="full_arm")
 # %% [markdown]
 # ## A controller of your own: DLS that backs off when a sensor fires
 
+
 # %%
 class CautiousDLS:
     """The DLS step, plus a push away from any obstacle closer than 3 cm to the hand."""
@@ -55,8 +56,10 @@ rng = np.random.default_rng(3)
 n = 5 if ok.tutorial_budget() == "small" else 40
 targets = [t for t in ok.paper_targets().test if task.valid_target(t)][:n]
 for name, controller in {"dls": DLSController(robot), "cautious": CautiousDLS(robot)}.items():
-    episodes = [task.rollout(controller, task.sample_start(np.random.default_rng([3, i])), t)
-                for i, t in enumerate(targets)]
+    episodes = [
+        task.rollout(controller, task.sample_start(np.random.default_rng([3, i])), t)
+        for i, t in enumerate(targets)
+    ]
     collisions = sum(e.outcome == "collision" for e in episodes)
     mean = np.mean([e.final_distance_cm for e in episodes])
     print(f"{name:9s} collisions {collisions}/{len(episodes)}  mean final distance {mean:.1f} cm")

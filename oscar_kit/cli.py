@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -145,6 +146,21 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    import json
+
+    from oscar_kit.reproduce import Plan, reproduce
+
+    plan = Plan.quick() if args.quick else Plan.full()
+    results = reproduce(args.out, plan, progress=not args.json)
+    if args.json:
+        print(json.dumps(results))
+    else:
+        print((Path(args.out) / "report.md").read_text())
+        print(f"results, report and figures in {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``oscar-kit``."""
     parser = argparse.ArgumentParser(
@@ -166,6 +182,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--json", action="store_true", help="print the report as one JSON object")
     ev.set_defaults(func=_cmd_evaluate)
 
+    from oscar_kit.viz.cli import add_view_parser
+
+    add_view_parser(sub)
+
     evo = sub.add_parser("evolve", help="evolve primary or secondary networks with SANE")
     evo.add_argument("--stage", choices=("primary", "secondary"), default="primary")
     evo.add_argument("--primary", metavar="PATH", help="fixed primary network (secondary stage)")
@@ -178,6 +198,14 @@ def build_parser() -> argparse.ArgumentParser:
     evo.add_argument("--workers", type=int, default=1, help="worker processes for rollouts")
     evo.add_argument("--json", action="store_true", help="print a JSON summary only")
     evo.set_defaults(func=_cmd_evolve)
+
+    rep = sub.add_parser("reproduce", help="the paper's experiment: 10 runs per stage, both modes")
+    size = rep.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true", help="a reduced version (a few minutes)")
+    size.add_argument("--full", action="store_true", help="the full experiment (default)")
+    rep.add_argument("--out", default="reproduction", metavar="DIR", help="output folder")
+    rep.add_argument("--json", action="store_true", help="print results.json only")
+    rep.set_defaults(func=_cmd_reproduce)
     return parser
 
 

@@ -103,6 +103,19 @@ class DependencyNotInstalled(OscarError, ImportError):
     """An optional dependency is missing; the message says what to install."""
 
 
+class RobotMismatch(OscarError, ValueError):
+    """Data recorded for one robot (an episode, a configuration) is used with another robot."""
+
+    def __init__(self, message: str, expected: object = None, got: object = None) -> None:
+        super().__init__(message)
+        self.expected = expected
+        self.got = got
+
+
+class ViewerError(OscarError, RuntimeError):
+    """A viewer's server did not start, stopped answering, or the viewer is already closed."""
+
+
 def check_choice(kind: str, value: object, valid: Sequence[object]) -> None:
     """Raise :class:`UnknownName` unless ``value`` is one of ``valid``."""
     if value not in valid:
@@ -120,9 +133,11 @@ __all__ = [
     "InvalidPlacement",
     "InvalidTarget",
     "OscarError",
+    "RobotMismatch",
     "URDFError",
     "UnknownFrame",
     "UnknownMode",
     "UnknownName",
+    "ViewerError",
     "check_choice",
 ]

@@ -18,6 +18,7 @@ from oscar_kit.controller import Action, Controller, Observation
 from oscar_kit.errors import OscarError
 from oscar_kit.evaluation import Report, evaluate
 from oscar_kit.network import ControllerNetwork
+from oscar_kit.pretrained import load_pretrained, pretrained_names
 from oscar_kit.robot import LinkShape, Oscar6, default_urdf_path
 from oscar_kit.scene import (
     N_PAPER_PLACEMENTS,
@@ -68,6 +69,8 @@ __all__ = [
     "paper_placements",
     "paper_scene",
     "paper_scenes",
+    "load_pretrained",
     "paper_targets",
+    "pretrained_names",
     "tutorial_budget",
 ]

@@ -63,7 +63,11 @@ def _world_readout() -> str:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    from oscar_kit.demo import run_demo
+
     print(_world_readout())
+    print()
+    run_demo(args.out, progress=False)
     return 0
 
 
@@ -169,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="the main job on the shipped defaults")
+    demo.add_argument("--out", default="demo_output", metavar="DIR", help="output folder")
     demo.set_defaults(func=_cmd_demo)
     info = sub.add_parser("info", help="describe the arm and show a collision/sensor readout")
     info.set_defaults(func=_cmd_info)

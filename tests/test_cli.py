@@ -10,8 +10,8 @@ import pytest
 from oscar_kit.cli import main
 
 
-def test_demo_prints_description_and_readout(capsys) -> None:
-    assert main(["demo"]) == 0
+def test_info_prints_description_and_readout(capsys) -> None:
+    assert main(["info"]) == 0
     out = capsys.readouterr().out
     assert "joint1" in out and "through the box" in out and "link2-box2" in out
 
@@ -69,3 +69,18 @@ def test_cli_errors_are_one_line_exit_2(argv, message) -> None:
     assert message in result.stderr
     assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
     assert result.stdout == ""
+
+
+def test_demo_main_job(tmp_path) -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "oscar_kit.cli", "demo", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=600,
+    )
+    assert "evolved primary" in result.stdout and "dls" in result.stdout
+    assert (tmp_path / "demo_comparison.png").stat().st_size > 10_000
+    page = tmp_path / "dls_vs_evolved.html"
+    assert page.is_file() and page.stat().st_size > 500_000
+    assert "meshcat page" in result.stdout

@@ -1,0 +1,56 @@
+"""Controllers shipped with oscar_kit (``oscar_kit/data/controllers/``).
+
+Each file is a :class:`~oscar_kit.network.ControllerNetwork` whose metadata records how it was
+made (command, seed, version, git revision) and what it measured; ``load_pretrained("primary",
+mode="hand")`` returns one. A secondary network is meant to run after the primary of the same
+mode (:class:`~oscar_kit.controller.TwoStageController`, :func:`pretrained_two_stage`).
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+
+from oscar_kit.collision import MODES, Mode, check_mode
+from oscar_kit.controller import TwoStageController
+from oscar_kit.errors import FileFormatError, check_choice
+from oscar_kit.network import STAGES, ControllerNetwork
+
+CONTROLLERS_DIR = ("data", "controllers")
+
+
+def pretrained_names() -> tuple[str, ...]:
+    """The shipped controllers, as ``"<stage>_<mode>"``."""
+    folder = resources.files("oscar_kit").joinpath(*CONTROLLERS_DIR)
+    if not folder.is_dir():
+        return ()
+    return tuple(
+        sorted(p.name[: -len(".npz")] for p in folder.iterdir() if p.name.endswith(".npz"))
+    )
+
+
+def load_pretrained(stage: str = "primary", mode: Mode = "hand") -> ControllerNetwork:
+    """The shipped network of ``stage`` (``"primary"``/``"secondary"``) evolved in ``mode``.
+
+    Raises:
+        UnknownName: An unknown stage or mode.
+        FileFormatError: No such controller is shipped (the message lists those that are).
+    """
+    check_choice("stage", stage, tuple(STAGES))
+    check_mode(mode)
+    name = f"{stage}_{mode}"
+    if name not in pretrained_names():
+        raise FileFormatError(
+            f"no shipped {stage} controller for {mode!r} mode; shipped: "
+            f"{', '.join(pretrained_names()) or 'none'} (modes: {', '.join(MODES)})"
+        )
+    path = resources.files("oscar_kit").joinpath(*CONTROLLERS_DIR, f"{name}.npz")
+    with resources.as_file(path) as file:
+        return ControllerNetwork.load(file)
+
+
+def pretrained_two_stage(mode: Mode = "hand") -> TwoStageController:
+    """The shipped primary followed by the shipped secondary of ``mode``."""
+    return TwoStageController(load_pretrained("primary", mode), load_pretrained("secondary", mode))
+
+
+__all__ = ["load_pretrained", "pretrained_names", "pretrained_two_stage"]

@@ -165,6 +165,16 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    import json
+
+    from oscar_kit.rollout.bench import format_table, run_bench
+
+    report = run_bench(n_trials=args.trials, repeats=args.repeats, mujoco=not args.no_mujoco)
+    print(json.dumps(report) if args.json else format_table(report))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``oscar-kit``."""
     parser = argparse.ArgumentParser(
@@ -203,6 +213,13 @@ def build_parser() -> argparse.ArgumentParser:
     evo.add_argument("--workers", type=int, default=1, help="worker processes for rollouts")
     evo.add_argument("--json", action="store_true", help="print a JSON summary only")
     evo.set_defaults(func=_cmd_evolve)
+
+    bench = sub.add_parser("bench", help="arm-moves/s: serial, batched, MuJoCo reference")
+    bench.add_argument("--json", action="store_true", help="print one JSON object")
+    bench.add_argument("--trials", type=int, default=200, help="batch size B")
+    bench.add_argument("--repeats", type=int, default=5, help="runs; medians are reported")
+    bench.add_argument("--no-mujoco", action="store_true", help="skip the MuJoCo reference")
+    bench.set_defaults(func=_cmd_bench)
 
     rep = sub.add_parser("reproduce", help="the paper's experiment: 10 runs per stage, both modes")
     size = rep.add_mutually_exclusive_group()

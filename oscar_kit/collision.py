@@ -310,6 +310,46 @@ class CollisionChecker:
                     return found
         return found
 
+    def body_touches_obstacle(
+        self, body: int, obstacle: int, rotation: FloatArray, translation: FloatArray
+    ) -> bool:
+        """The contact test of :meth:`in_collision` for one body at a given world pose.
+
+        The same predicate, in the same order (bounding sphere against the obstacle's bounds,
+        ``fcl.collide``, then enclosure in a non-convex mesh), for ``self.bodies[body]`` placed
+        at ``(rotation, translation)`` [m] and ``self.obstacles[obstacle]``. Batched callers run
+        their own conservative broad phase and use this as the exact narrow phase. It moves
+        only that body's FCL object; every other query re-places all bodies first.
+        """
+        b, o = self.bodies[body], self.obstacles[obstacle]
+        if not o.may_touch(translation, b.radius):
+            return False
+        b.obj.setTransform(fcl.Transform(rotation, translation))
+        return self._collide(b.obj, o.obj) or o.encloses(translation)
+
+    def bodies_touch(
+        self,
+        pair: int,
+        rotation_a: FloatArray,
+        translation_a: FloatArray,
+        rotation_b: FloatArray,
+        translation_b: FloatArray,
+    ) -> bool:
+        """The self-collision test of :meth:`in_collision` for ``self.self_pairs[pair]``.
+
+        Bounding spheres, then ``fcl.collide``, for the pair's two bodies at the given world
+        poses [m]; moves only those two bodies' FCL objects.
+        """
+        i, j = self.self_pairs[pair]
+        a, b = self.bodies[i], self.bodies[j]
+        gap = translation_a - translation_b
+        reach = a.radius + b.radius
+        if not gap @ gap <= reach * reach:
+            return False
+        a.obj.setTransform(fcl.Transform(rotation_a, translation_a))
+        b.obj.setTransform(fcl.Transform(rotation_b, translation_b))
+        return self._collide(a.obj, b.obj)
+
     def in_collision(self, q: npt.ArrayLike) -> bool:
         """Whether ``q`` touches an obstacle, is below the floor, or (full arm) self-collides."""
         self._place(q)

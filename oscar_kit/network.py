@@ -113,6 +113,40 @@ class ControllerNetwork:
             raise InvalidArgument("network weights must be finite")
         self.w_in, self.w_out = decode_neurons(self.labels, self.weights)
 
+    @classmethod
+    def from_matrices(
+        cls,
+        w_in: npt.ArrayLike,
+        w_out: npt.ArrayLike,
+        stage: str = "primary",
+        metadata: dict[str, Any] | None = None,
+    ) -> ControllerNetwork:
+        """The network with the given weight matrices, as 16 genes per neuron.
+
+        Each hidden neuron gets one gene per unit (labels ``0..15``) whose weight is the matrix
+        entry, so :func:`decode_neurons` gives back exactly ``w_in`` and ``w_out``. Used by the
+        rollout back-ends, whose networks arrive as matrices.
+
+        Args:
+            w_in: Input-to-hidden weights, shape (16, 9).
+            w_out: Hidden-to-output weights, shape (7, 16).
+            stage: ``"primary"`` or ``"secondary"``.
+            metadata: Provenance, JSON-serialisable.
+
+        Raises:
+            InvalidArgument: Wrong shapes or non-finite weights.
+        """
+        a = np.asarray(w_in, dtype=np.float64)
+        b = np.asarray(w_out, dtype=np.float64)
+        if a.shape != (N_HIDDEN, N_INPUTS) or b.shape != (N_OUTPUTS, N_HIDDEN):
+            raise InvalidArgument(
+                f"w_in must have shape ({N_HIDDEN}, {N_INPUTS}) and w_out ({N_OUTPUTS}, "
+                f"{N_HIDDEN}); got {a.shape} and {b.shape}"
+            )
+        labels = np.broadcast_to(np.arange(N_UNITS), (N_HIDDEN, N_UNITS)).copy()
+        weights = np.concatenate([a, b.T], axis=1)
+        return cls(labels, weights, stage, {} if metadata is None else dict(metadata))
+
     @property
     def step_limit_deg(self) -> float:
         """The stage's step limit [deg]."""

@@ -1,0 +1,319 @@
+"""The rollout back-end interface: a batch of trials in, one result per trial out.
+
+Why: evolution evaluates ~200 networks per generation on one trial each, plus the generation's
+best on the 50 test trials; whether those run one by one (:class:`SerialBackend`), in lock-step
+numpy (:class:`BatchedBackend`) or on other processes is an implementation detail behind one
+small interface, as Pinocchio's viewers share ``display(q)`` (STYLE §5). A back-end runs the
+reach task of SPEC §5 (:meth:`oscar_kit.ReachTask.rollout`) for B trials at once, network *i*
+on trial *i*, and every back-end returns the same numbers for the same trials.
+
+Networks arrive as the weight matrices of :func:`oscar_kit.network.decode_neurons`; one network
+of shape (16, 9) / (7, 16) is used for every trial.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.collision import Mode, check_mode
+from oscar_kit.controller import N_INPUTS
+from oscar_kit.errors import InvalidArgument
+from oscar_kit.evaluation import Trial
+from oscar_kit.network import N_HIDDEN, N_OUTPUTS
+from oscar_kit.task import MAX_MOVES, OUTCOMES, Outcome
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+#: Outcome codes of :attr:`BatchResult.outcome`: indices into :data:`oscar_kit.task.OUTCOMES`.
+CODE_STOPPED = OUTCOMES.index("stopped")
+CODE_ILLEGAL = OUTCOMES.index("illegal")
+CODE_COLLISION = OUTCOMES.index("collision")
+CODE_MAX_MOVES = OUTCOMES.index("max_moves")
+
+
+#: A selection of trials: integer positions, a boolean mask or a slice.
+Index = slice | npt.ArrayLike
+
+
+def _positions(indices: Index, n: int) -> IntArray:
+    """Integer positions of a selection of ``n`` items."""
+    if isinstance(indices, slice):
+        return np.arange(n)[indices]
+    arr = np.asarray(indices)
+    if arr.dtype == np.bool_:
+        if arr.shape != (n,):
+            raise InvalidArgument(f"a boolean selection must have shape ({n},), got {arr.shape}")
+        return np.flatnonzero(arr)
+    if arr.size and not np.issubdtype(arr.dtype, np.integer):
+        raise InvalidArgument(f"indices must be integers, a boolean mask or a slice, got {arr!r}")
+    return np.arange(n)[arr.astype(np.int64).reshape(-1)]
+
+
+def _readonly(a: npt.NDArray[np.generic]) -> npt.NDArray[np.generic]:
+    a = np.array(a)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class TrialBatch:
+    """B trials of the reach task.
+
+    Attributes:
+        placement: Scene index of each trial (the paper placement 0..11 for the default
+            scenes), shape (B,).
+        start_q: Start configurations [rad], shape (B, nq).
+        target: Targets [m], shape (B, 3).
+
+    Raises:
+        InvalidArgument: Shapes disagree, or values are not finite integers / numbers.
+    """
+
+    placement: IntArray
+    start_q: FloatArray
+    target: FloatArray
+
+    def __post_init__(self) -> None:
+        placement = np.asarray(self.placement)
+        start_q = np.asarray(self.start_q, dtype=np.float64)
+        target = np.asarray(self.target, dtype=np.float64)
+        if placement.ndim != 1 or (
+            placement.size and not np.issubdtype(placement.dtype, np.integer)
+        ):
+            raise InvalidArgument(
+                f"placement must be a 1-D array of integers, got shape {placement.shape} "
+                f"and dtype {placement.dtype}"
+            )
+        b = len(placement)
+        if start_q.ndim != 2 or len(start_q) != b:
+            raise InvalidArgument(f"start_q must have shape ({b}, nq) [rad], got {start_q.shape}")
+        if target.shape != (b, 3):
+            raise InvalidArgument(f"target must have shape ({b}, 3) [m], got {target.shape}")
+        if not (np.all(np.isfinite(start_q)) and np.all(np.isfinite(target))):
+            raise InvalidArgument("start_q and target must be finite")
+        object.__setattr__(self, "placement", _readonly(placement.astype(np.int64)))
+        object.__setattr__(self, "start_q", _readonly(start_q))
+        object.__setattr__(self, "target", _readonly(target))
+
+    def __len__(self) -> int:
+        return len(self.placement)
+
+    @classmethod
+    def from_trials(cls, trials: Sequence[Trial]) -> TrialBatch:
+        """The batch of protocol trials (:func:`oscar_kit.evaluation.protocol_trials`)."""
+        if not trials:
+            return cls(np.zeros(0, np.int64), np.zeros((0, 6)), np.zeros((0, 3)))
+        return cls(
+            np.array([t.placement for t in trials], dtype=np.int64),
+            np.array([t.start_q for t in trials]),
+            np.array([t.target for t in trials]),
+        )
+
+    @classmethod
+    def concatenate(cls, batches: Sequence[TrialBatch]) -> TrialBatch:
+        """One batch of all trials of ``batches``, in order."""
+        if not batches:
+            raise InvalidArgument("concatenate needs at least one batch")
+        return cls(
+            np.concatenate([b.placement for b in batches]),
+            np.concatenate([b.start_q for b in batches]),
+            np.concatenate([b.target for b in batches]),
+        )
+
+    def take(self, indices: Index) -> TrialBatch:
+        """The trials at ``indices`` (integer indices, a boolean mask or a slice)."""
+        idx = _positions(indices, len(self))
+        return TrialBatch(self.placement[idx], self.start_q[idx], self.target[idx])
+
+    def repeat(self, times: int) -> TrialBatch:
+        """Each trial ``times`` times in a row (one trial for several networks)."""
+        return TrialBatch(
+            np.repeat(self.placement, times),
+            np.repeat(self.start_q, times, axis=0),
+            np.repeat(self.target, times, axis=0),
+        )
+
+    def with_start(self, start_q: npt.ArrayLike) -> TrialBatch:
+        """The same trials started from ``start_q`` (B, nq) [rad]."""
+        return TrialBatch(self.placement, np.asarray(start_q, dtype=np.float64), self.target)
+
+
+@dataclass(frozen=True, eq=False)
+class BatchResult:
+    """The end of B trials, in trial order.
+
+    Attributes:
+        outcome: Index into :data:`oscar_kit.task.OUTCOMES` (``"stopped"``, ``"illegal"``,
+            ``"collision"``, ``"max_moves"``), shape (B,).
+        score: ``(d_start - d_final) / d_start`` (0 when the hand starts on the target), (B,).
+        final_distance_cm: Hand-to-target distance at the end [cm], (B,).
+        start_distance_cm: Hand-to-target distance at the start [cm], (B,).
+        moves: Moves made, (B,).
+        final_q: The last legal configuration [rad], (B, nq).
+    """
+
+    outcome: IntArray
+    score: FloatArray
+    final_distance_cm: FloatArray
+    start_distance_cm: FloatArray
+    moves: IntArray
+    final_q: FloatArray
+    outcome_labels: ClassVar[tuple[Outcome, ...]] = OUTCOMES
+
+    def __post_init__(self) -> None:
+        for name in ("outcome", "score", "final_distance_cm", "start_distance_cm", "moves"):
+            object.__setattr__(self, name, _readonly(getattr(self, name)))
+        object.__setattr__(self, "final_q", _readonly(self.final_q))
+
+    def __len__(self) -> int:
+        return len(self.outcome)
+
+    def outcome_names(self) -> tuple[Outcome, ...]:
+        """The outcome of each trial by name."""
+        return tuple(OUTCOMES[int(i)] for i in self.outcome)
+
+    def counts(self) -> dict[str, int]:
+        """Number of trials per outcome (every outcome listed)."""
+        return {o: int(np.sum(self.outcome == i)) for i, o in enumerate(OUTCOMES)}
+
+    def take(self, indices: Index) -> BatchResult:
+        """The results at ``indices`` (integer indices, a boolean mask or a slice)."""
+        idx = _positions(indices, len(self))
+        return BatchResult(
+            self.outcome[idx],
+            self.score[idx],
+            self.final_distance_cm[idx],
+            self.start_distance_cm[idx],
+            self.moves[idx],
+            self.final_q[idx],
+        )
+
+    @classmethod
+    def concatenate(cls, results: Sequence[BatchResult]) -> BatchResult:
+        """One result of all trials of ``results``, in order."""
+        if not results:
+            raise InvalidArgument("concatenate needs at least one result")
+        return cls(
+            *(
+                np.concatenate([getattr(r, f) for r in results])
+                for f in (
+                    "outcome",
+                    "score",
+                    "final_distance_cm",
+                    "start_distance_cm",
+                    "moves",
+                    "final_q",
+                )
+            )
+        )
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Validated settings of one :meth:`RolloutBackend.run` call.
+
+    Attributes:
+        mode: Collision mode.
+        step_limit_deg: Largest step of a controlled joint per move [deg].
+        max_moves: Largest number of moves per trial.
+    """
+
+    mode: Mode
+    step_limit_deg: float
+    max_moves: int = field(default=MAX_MOVES)
+
+    @classmethod
+    def check(cls, mode: str, step_limit_deg: float, max_moves: int) -> RunSettings:
+        """Validate the settings, raising with what is valid."""
+        checked = check_mode(mode)
+        if isinstance(max_moves, bool) or not isinstance(max_moves, int | np.integer):
+            raise InvalidArgument(f"max_moves must be a positive integer, got {max_moves!r}")
+        if max_moves < 1:
+            raise InvalidArgument(f"max_moves must be a positive integer, got {max_moves!r}")
+        limit = float(step_limit_deg)
+        if not (math.isfinite(limit) and limit > 0.0):
+            raise InvalidArgument(f"step_limit_deg must be > 0 [deg], got {step_limit_deg!r}")
+        return cls(checked, limit, int(max_moves))
+
+
+def check_networks(
+    w_in: npt.ArrayLike, w_out: npt.ArrayLike, n: int
+) -> tuple[FloatArray, FloatArray]:
+    """Network weights as arrays of shape (n, 16, 9) and (n, 7, 16).
+
+    A single network, (16, 9) and (7, 16), is repeated for every trial.
+
+    Raises:
+        InvalidArgument: Wrong shapes or non-finite weights.
+    """
+    a = np.asarray(w_in, dtype=np.float64)
+    b = np.asarray(w_out, dtype=np.float64)
+    if a.shape == (N_HIDDEN, N_INPUTS):
+        a = np.broadcast_to(a, (n, N_HIDDEN, N_INPUTS))
+    if b.shape == (N_OUTPUTS, N_HIDDEN):
+        b = np.broadcast_to(b, (n, N_OUTPUTS, N_HIDDEN))
+    if a.shape != (n, N_HIDDEN, N_INPUTS) or b.shape != (n, N_OUTPUTS, N_HIDDEN):
+        raise InvalidArgument(
+            f"w_in must have shape ({n}, {N_HIDDEN}, {N_INPUTS}) or ({N_HIDDEN}, {N_INPUTS}) "
+            f"and w_out ({n}, {N_OUTPUTS}, {N_HIDDEN}) or ({N_OUTPUTS}, {N_HIDDEN}), one "
+            f"network per trial; got {a.shape} and {b.shape}"
+        )
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise InvalidArgument("network weights must be finite")
+    return np.ascontiguousarray(a), np.ascontiguousarray(b)
+
+
+class RolloutBackend(ABC):
+    """Runs reach-task trials; every back-end gives the serial rollout's results."""
+
+    #: Registry name of the back-end.
+    name: ClassVar[str]
+
+    @abstractmethod
+    def run(
+        self,
+        w_in: npt.ArrayLike,
+        w_out: npt.ArrayLike,
+        trials: TrialBatch,
+        *,
+        mode: Mode,
+        step_limit_deg: float,
+        max_moves: int = MAX_MOVES,
+    ) -> BatchResult:
+        """Run network *i* on trial *i* for every trial of ``trials``.
+
+        Args:
+            w_in: Input-to-hidden weights, (B, 16, 9), or (16, 9) for one network on every
+                trial.
+            w_out: Hidden-to-output weights, (B, 7, 16) or (7, 16).
+            trials: The trials.
+            mode: Collision mode, ``"hand"`` or ``"full_arm"``.
+            step_limit_deg: Step limit of the stage [deg] (5 primary, 1 secondary).
+            max_moves: Moves per trial.
+
+        Raises:
+            InvalidArgument: Malformed weights, trials or settings.
+            InvalidConfiguration: A start configuration is out of limits or in contact.
+        """
+
+
+__all__ = [
+    "CODE_COLLISION",
+    "CODE_ILLEGAL",
+    "CODE_MAX_MOVES",
+    "CODE_STOPPED",
+    "BatchResult",
+    "Index",
+    "RolloutBackend",
+    "RunSettings",
+    "TrialBatch",
+    "check_networks",
+]

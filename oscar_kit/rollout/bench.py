@@ -1,0 +1,237 @@
+"""Arm moves per second of the serial loop, the batched rollout and a MuJoCo reference loop.
+
+Why: evolution's cost is arm moves (~1.5 million per primary run, SPEC §6), so the rollout
+back-ends are compared in arm-moves per second on the same trials and networks. One arm move is
+the network's forward pass on the observation, the joint update, the legality check, the
+collision check (hand sphere, or the whole arm with its sub-steps) and the six sensors.
+
+The workload: ``n_trials`` trials in paper placement 2 (training targets valid there, seeded
+starts, :func:`~oscar_kit.rollout.workloads.single_scene_batch`), the box MuJoCo's model gets,
+with :func:`~oscar_kit.rollout.workloads.moving_networks`, which move until they hit a limit,
+the floor, the box or 40 moves. The serial loop runs the first ``serial_trials`` of them (it is
+slow; the rate is per move). Every engine runs once to warm up, then ``repeats`` times,
+interleaved, on one CPU core; each rate is moves per second of the process's CPU time (so
+that other work on a shared machine does not count), the median over the repeats; the wall-clock
+rates are reported too.
+
+Run ``python -m oscar_kit.rollout.bench [--json]`` or ``python benchmarks/bench_rollout.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager, nullcontext
+from functools import partial
+from typing import Any
+
+import numpy as np
+
+from oscar_kit.collision import MODES, Mode, check_mode
+from oscar_kit.errors import DependencyNotInstalled, InvalidArgument
+from oscar_kit.robot import Oscar6
+from oscar_kit.rollout.base import BatchResult
+from oscar_kit.rollout.batched import BatchedBackend
+from oscar_kit.rollout.serial import SerialBackend
+from oscar_kit.rollout.workloads import moving_networks, single_scene_batch
+
+#: The placement of the benchmark's box (the MuJoCo model's box).
+BENCH_PLACEMENT = 2
+#: Speed targets of issue 5 (ratios of arm-moves per second).
+TARGETS = {
+    "hand": {"batched_over_serial": 10.0, "batched_over_mujoco": 5.0},
+    "full_arm": {"batched_over_mujoco": 2.0},
+}
+
+
+@contextmanager
+def one_core() -> Iterator[int | None]:
+    """Pin the process to one CPU core while benchmarking (Linux); yields the core or None."""
+    getter = getattr(os, "sched_getaffinity", None)
+    setter = getattr(os, "sched_setaffinity", None)
+    if getter is None or setter is None:
+        yield None
+        return
+    before = getter(0)
+    core = min(before)
+    setter(0, {core})
+    try:
+        yield core
+    finally:
+        setter(0, before)
+
+
+def _rate(run: Callable[[], BatchResult]) -> tuple[float, float, BatchResult]:
+    """Moves per second of CPU time and of wall time, and the result, of one run."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    result = run()
+    cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
+    moves = float(result.moves.sum())
+    return moves / cpu, moves / wall, result
+
+
+def run_bench(
+    *,
+    n_trials: int = 200,
+    serial_trials: int = 40,
+    repeats: int = 5,
+    seed: int = 0,
+    modes: Sequence[str] = MODES,
+    mujoco: bool = True,
+    pin_cpu: bool = True,
+) -> dict[str, Any]:
+    """Measure arm-moves per second per engine and mode; returns JSON-serialisable data.
+
+    Args:
+        n_trials: Trials of the batched and MuJoCo runs (the batch size B).
+        serial_trials: Trials of the serial run (the first of the same trials).
+        repeats: Timed runs per engine; rates are medians.
+        seed: Seed of the starts and networks.
+        modes: Collision modes to measure.
+        mujoco: Also time the MuJoCo reference loop (needs ``pip install mujoco``; reported as
+            ``null`` with the reason when it is missing).
+        pin_cpu: Run on one CPU core.
+
+    Raises:
+        InvalidArgument: Non-positive sizes or unknown modes.
+    """
+    for label, value in (
+        ("n_trials", n_trials),
+        ("serial_trials", serial_trials),
+        ("repeats", repeats),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise InvalidArgument(f"{label} must be a positive integer, got {value!r}")
+    checked: list[Mode] = [check_mode(m) for m in modes]
+    robot = Oscar6()
+    trials = single_scene_batch(robot, n_trials, placement=BENCH_PLACEMENT, seed=seed)
+    w_in, w_out = moving_networks(np.random.default_rng(seed), n_trials)
+    serial_subset = trials.take(slice(0, min(serial_trials, n_trials)))
+    k = len(serial_subset)
+    serial = SerialBackend(robot)
+    batched = BatchedBackend(robot)
+    mujoco_note: str | None = None
+    out: dict[str, Any] = {
+        "unit": "arm_moves_per_s",
+        "batch_size": n_trials,
+        "serial_trials": k,
+        "repeats": repeats,
+        "seed": seed,
+        "placement": BENCH_PLACEMENT,
+        "networks": "moving_networks (SANE-initial genes + reaching bias)",
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "modes": {},
+    }
+    with one_core() if pin_cpu else nullcontext(None) as core:
+        out["cpu_core"] = core
+        for mode in checked:
+            engines: dict[str, Callable[[], BatchResult]] = {
+                "serial": partial(
+                    serial.run, w_in[:k], w_out[:k], serial_subset, mode=mode, step_limit_deg=5.0
+                ),
+                "batched": partial(batched.run, w_in, w_out, trials, mode=mode, step_limit_deg=5.0),
+            }
+            if mujoco and mujoco_note is None:
+                try:
+                    from oscar_kit.rollout.mujoco_reference import MujocoReference
+
+                    reference = MujocoReference(robot, mode=mode)
+                    engines["mujoco"] = partial(reference.run, w_in, w_out, trials)
+                except DependencyNotInstalled as exc:
+                    mujoco_note = str(exc)
+            rates: dict[str, list[float]] = {name: [] for name in engines}
+            walls: dict[str, list[float]] = {name: [] for name in engines}
+            results: dict[str, BatchResult] = {}
+            for name, engine in engines.items():
+                _, _, results[name] = _rate(engine)  # warm-up (caches, imports)
+            for _ in range(repeats):
+                for name, engine in engines.items():
+                    rate, wall, _ = _rate(engine)
+                    rates[name].append(rate)
+                    walls[name].append(wall)
+            med = {name: statistics.median(v) for name, v in rates.items()}
+            entry: dict[str, Any] = {
+                "moves_per_s": med,
+                "runs_moves_per_s": rates,
+                "wall_moves_per_s": {name: statistics.median(v) for name, v in walls.items()},
+                "moves_per_run": {n: int(r.moves.sum()) for n, r in results.items()},
+                "outcomes": {n: r.counts() for n, r in results.items()},
+                "batched_equals_serial": bool(
+                    np.array_equal(results["batched"].outcome[:k], results["serial"].outcome)
+                    and np.array_equal(results["batched"].score[:k], results["serial"].score)
+                ),
+                "batched_over_serial": med["batched"] / med["serial"],
+            }
+            if "mujoco" in med:
+                entry["batched_over_mujoco"] = med["batched"] / med["mujoco"]
+                entry["mujoco_outcome_agreement"] = float(
+                    np.mean(results["mujoco"].outcome == results["batched"].outcome)
+                )
+            entry["targets"] = {
+                name: {"target": t, "met": bool(entry.get(name, 0.0) >= t)}
+                for name, t in TARGETS[mode].items()
+                if name in entry
+            }
+            out["modes"][mode] = entry
+    out["mujoco"] = None if mujoco_note else ("skipped" if not mujoco else "measured")
+    if mujoco_note:
+        out["mujoco_note"] = mujoco_note
+    return out
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """A plain-text table of :func:`run_bench`'s report."""
+    lines = [
+        f"arm-moves per CPU-second, median of {report['repeats']} runs on one core "
+        f"(B = {report['batch_size']}, serial on {report['serial_trials']} trials)",
+        f"{'mode':9s} {'serial':>10s} {'batched':>10s} {'mujoco':>10s} "
+        f"{'bat/ser':>8s} {'bat/mj':>8s}",
+    ]
+    for mode, e in report["modes"].items():
+        r = e["moves_per_s"]
+        mj = f"{r['mujoco']:10.0f}" if "mujoco" in r else f"{'-':>10s}"
+        ratio_mj = f"{e['batched_over_mujoco']:8.2f}" if "batched_over_mujoco" in e else "       -"
+        lines.append(
+            f"{mode:9s} {r['serial']:10.0f} {r['batched']:10.0f} {mj} "
+            f"{e['batched_over_serial']:8.2f} {ratio_mj}"
+        )
+    if report.get("mujoco_note"):
+        lines.append(f"MuJoCo not measured: {report['mujoco_note']}")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry point; ``--json`` prints one JSON object and nothing else."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--trials", type=int, default=200, help="batch size B")
+    parser.add_argument("--serial-trials", type=int, default=40, help="trials of the serial run")
+    parser.add_argument("--repeats", type=int, default=5, help="timed runs; medians reported")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--mode", choices=[*MODES, "both"], default="both")
+    parser.add_argument("--no-mujoco", action="store_true", help="skip the MuJoCo reference")
+    args = parser.parse_args(argv)
+    report = run_bench(
+        n_trials=args.trials,
+        serial_trials=args.serial_trials,
+        repeats=args.repeats,
+        seed=args.seed,
+        modes=MODES if args.mode == "both" else (args.mode,),
+        mujoco=not args.no_mujoco,
+    )
+    print(json.dumps(report) if args.json else format_table(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+__all__ = ["BENCH_PLACEMENT", "TARGETS", "format_table", "main", "one_core", "run_bench"]

@@ -1,0 +1,169 @@
+"""Secondary-stage trials: a fixed primary network, then each secondary network from there.
+
+Why: the secondary stage of Hierarchical SANE (Moriarty & Miikkulainen 1996, §4.1; SPEC §6)
+evolves a 1° fine-positioning network that takes over where the evolved 5° primary network
+stopped; its fitness is the score measured from where it took over. With any
+:class:`~oscar_kit.rollout.base.RolloutBackend` this is two batched runs: the primary on every
+trial (its result does not depend on the secondary, so callers may keep it for trials they
+reuse), then the secondaries from the primary's final configurations.
+
+By default (``handover="stopped"``), as :class:`oscar_kit.controller.TwoStageController` in an
+evaluation, the secondary takes over when the primary stops or has made its moves; a primary
+that ends illegal or in a collision ends the trial and the secondary does not run (its result
+there is that outcome, 0 moves and score 0). With ``handover="always"``, as the evolution's
+``TrialRunner``, the secondary also starts from the last legal configuration of a primary that
+was refused a move.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.collision import Mode
+from oscar_kit.controller import PRIMARY_STEP_DEG, SECONDARY_STEP_DEG
+from oscar_kit.errors import check_choice
+from oscar_kit.network import ControllerNetwork
+from oscar_kit.rollout.base import (
+    CODE_MAX_MOVES,
+    CODE_STOPPED,
+    BatchResult,
+    RolloutBackend,
+    TrialBatch,
+    check_networks,
+)
+from oscar_kit.task import MAX_MOVES
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+Network = ControllerNetwork | tuple[npt.ArrayLike, npt.ArrayLike]
+Handover = Literal["stopped", "always"]
+HANDOVERS: tuple[Handover, ...] = ("stopped", "always")
+
+
+@dataclass(frozen=True, eq=False)
+class SecondaryResult:
+    """The two stages of B secondary-stage trials.
+
+    Attributes:
+        primary: The primary network's trials (from the original starts).
+        secondary: The secondary networks' trials, from where the primary ended; scores and
+            start distances are measured from there.
+        handed_over: Whether the secondary ran.
+        trials: The secondary's trials (the original ones started at the primary's end).
+    """
+
+    primary: BatchResult
+    secondary: BatchResult
+    handed_over: BoolArray
+    trials: TrialBatch
+
+
+def _matrices(network: Network) -> tuple[npt.ArrayLike, npt.ArrayLike]:
+    if isinstance(network, ControllerNetwork):
+        return network.w_in, network.w_out
+    return network
+
+
+def handoff(
+    backend: RolloutBackend,
+    primary: Network,
+    trials: TrialBatch,
+    *,
+    mode: Mode,
+    step_limit_deg: float = PRIMARY_STEP_DEG,
+    max_moves: int = MAX_MOVES,
+    handover: Handover = "stopped",
+) -> tuple[BatchResult, TrialBatch, BoolArray]:
+    """Run the primary on every trial.
+
+    Returns:
+        The primary's result, the trials started where it ended, and whether the secondary
+        takes over on each (``"stopped"``: the primary stopped or made ``max_moves`` moves;
+        ``"always"``: every trial).
+
+    Raises:
+        UnknownName: ``handover`` is not one of :data:`HANDOVERS`.
+    """
+    check_choice("handover", handover, HANDOVERS)
+    w_in, w_out = _matrices(primary)
+    result = backend.run(
+        w_in, w_out, trials, mode=mode, step_limit_deg=step_limit_deg, max_moves=max_moves
+    )
+    over = (result.outcome == CODE_STOPPED) | (result.outcome == CODE_MAX_MOVES)
+    if handover == "always":
+        over = np.ones(len(trials), dtype=bool)
+    return result, trials.with_start(result.final_q), over
+
+
+def run_secondary(
+    backend: RolloutBackend,
+    primary: Network,
+    w_in: npt.ArrayLike,
+    w_out: npt.ArrayLike,
+    trials: TrialBatch,
+    *,
+    mode: Mode,
+    step_limit_deg: float = SECONDARY_STEP_DEG,
+    max_moves: int = MAX_MOVES,
+    primary_step_limit_deg: float = PRIMARY_STEP_DEG,
+    primary_max_moves: int = MAX_MOVES,
+    handover: Handover = "stopped",
+) -> SecondaryResult:
+    """Run the fixed ``primary`` on each trial, then secondary network *i* from where it ended.
+
+    Args:
+        backend: The rollout back-end (both stages).
+        primary: The primary network (a :class:`ControllerNetwork` or ``(w_in, w_out)``).
+        w_in: Secondary input-to-hidden weights, (B, 16, 9) or (16, 9).
+        w_out: Secondary hidden-to-output weights, (B, 7, 16) or (7, 16).
+        trials: The trials.
+        mode: Collision mode of both stages.
+        step_limit_deg: Step limit of the secondary [deg].
+        max_moves: Moves of the secondary.
+        primary_step_limit_deg: Step limit of the primary [deg].
+        primary_max_moves: Moves of the primary.
+        handover: ``"stopped"`` (the secondary runs where the primary stopped or made all its
+            moves) or ``"always"`` (also after a refused move); see the module docstring.
+    """
+    n = len(trials)
+    wi, wo = check_networks(w_in, w_out, n)
+    first, starts, over = handoff(
+        backend,
+        primary,
+        trials,
+        mode=mode,
+        step_limit_deg=primary_step_limit_deg,
+        max_moves=primary_max_moves,
+        handover=handover,
+    )
+    rows = np.flatnonzero(over)
+    part = backend.run(
+        wi[rows],
+        wo[rows],
+        starts.take(rows),
+        mode=mode,
+        step_limit_deg=step_limit_deg,
+        max_moves=max_moves,
+    )
+    # Trials the primary ended: that outcome, no secondary moves, score 0 from where it ended.
+    outcome = np.array(first.outcome)
+    score = np.zeros(n)
+    final_cm = np.array(first.final_distance_cm)
+    start_cm = np.array(first.final_distance_cm)
+    moves = np.zeros(n, dtype=np.int64)
+    final_q = np.array(first.final_q)
+    outcome[rows] = part.outcome
+    score[rows] = part.score
+    final_cm[rows] = part.final_distance_cm
+    start_cm[rows] = part.start_distance_cm
+    moves[rows] = part.moves
+    final_q[rows] = part.final_q
+    second = BatchResult(outcome, score, final_cm, start_cm, moves, final_q)
+    return SecondaryResult(first, second, over, starts)
+
+
+__all__ = ["HANDOVERS", "Handover", "SecondaryResult", "handoff", "run_secondary"]

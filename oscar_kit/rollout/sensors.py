@@ -1,0 +1,194 @@
+"""The six hand proximity sensors for a whole batch of arms, each in its own scene (numpy).
+
+Why: the batched rollout reads 6 sensors per arm per move. :class:`BatchSensors` evaluates the
+slab test of :func:`oscar_kit.sensors.ray_box_distance` and the plane test of
+:func:`oscar_kit.sensors.ray_floor_distance` for all arms × 6 rays × boxes in one set of array
+operations, with the same operations in the same order (the box-frame transform is the same
+stacked ``matmul``), so every reading equals :class:`oscar_kit.sensors.ProximitySensors`'s to
+the bit. Obstacles that are not boxes fall back to the serial ray casting
+(:func:`oscar_kit.sensors.ray_mesh_distance`), one arm at a time. SPEC §3 defines the sensors.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.errors import InvalidArgument
+from oscar_kit.rollout.arrays import any3, max3, min3, some
+from oscar_kit.scene import Obstacle, Scene
+from oscar_kit.sensors import (
+    HAND_RADIUS_M,
+    SENSOR_DIRECTIONS,
+    SENSOR_RANGE_M,
+    ProximitySensors,
+    ray_mesh_distance,
+)
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+#: Centre of the stand-in box that pads scenes with fewer boxes than others [m]: so far away
+#: that no sensor sees it and no link reaches it.
+PAD_CENTER_M = 1.0e6
+
+
+class SceneBoxes:
+    """The box obstacles of a list of scenes as padded arrays, indexed by scene.
+
+    Args:
+        scenes: The scenes.
+        mesh_bounds: Also list every obstacle that is not a box, as its axis-aligned bounds
+            (a conservative stand-in for broad phases; the sensors keep it ``False``).
+
+    Attributes:
+        center: Box centres, shape (scenes, boxes, 3) [m].
+        rotation: Box orientations (columns = box axes), shape (scenes, boxes, 3, 3).
+        half: Half edge lengths, shape (scenes, boxes, 3) [m].
+        radius: Radius of each box's bounding sphere, (scenes, boxes) [m].
+        index: Obstacle index of each box in its scene (-1 for padding), (scenes, boxes).
+        meshes: Per scene, the ``(index, obstacle)`` pairs that are not boxes.
+    """
+
+    def __init__(self, scenes: Sequence[Scene], *, mesh_bounds: bool = False) -> None:
+        if not scenes:
+            raise InvalidArgument("at least one scene is needed")
+        boxes = [
+            [(i, o) for i, o in enumerate(s.obstacles) if mesh_bounds or o.pose is not None]
+            for s in scenes
+        ]
+        k = max(1, max(len(b) for b in boxes))
+        n = len(scenes)
+        self.center = np.full((n, k, 3), PAD_CENTER_M)
+        self.rotation = np.broadcast_to(np.eye(3), (n, k, 3, 3)).copy()
+        self.half = np.full((n, k, 3), 1e-3)
+        self.index = np.full((n, k), -1, dtype=np.int64)
+        self.extents = np.full((n, k, 3), 2e-3)
+        for s, items in enumerate(boxes):
+            for j, (i, o) in enumerate(items):
+                pose, extents = _box(o)
+                self.center[s, j] = pose[:3, 3]
+                self.rotation[s, j] = pose[:3, :3]
+                self.extents[s, j] = extents
+                self.half[s, j] = 0.5 * np.asarray(extents)
+                self.index[s, j] = i
+        self.radius = np.sqrt((self.half**2).sum(axis=-1))
+        self.meshes: tuple[tuple[tuple[int, Obstacle], ...], ...] = tuple(
+            tuple((i, o) for i, o in enumerate(s.obstacles) if o.pose is None) for s in scenes
+        )
+        for a in (self.center, self.rotation, self.half, self.index, self.extents, self.radius):
+            a.setflags(write=False)
+
+    @property
+    def n_boxes(self) -> int:
+        """Boxes per scene after padding."""
+        return int(self.center.shape[1])
+
+
+def _box(obstacle: Obstacle) -> tuple[FloatArray, FloatArray]:
+    """Pose and extents of a box, or of the axis-aligned bounds of any other solid."""
+    if obstacle.pose is not None and obstacle.extents is not None:
+        return obstacle.pose, obstacle.extents
+    lo, hi = obstacle.bounds
+    pose = np.eye(4)
+    pose[:3, 3] = 0.5 * (lo + hi)
+    return pose, hi - lo
+
+
+def scene_groups(scene: IntArray) -> list[tuple[int, slice | IntArray]]:
+    """The rows of each scene: slices when ``scene`` is sorted, index arrays otherwise."""
+    if not len(scene):
+        return []
+    if np.all(scene[1:] >= scene[:-1]):
+        cuts = [0, *(np.flatnonzero(scene[1:] != scene[:-1]) + 1).tolist(), len(scene)]
+        return [(int(scene[a]), slice(a, b)) for a, b in itertools.pairwise(cuts)]
+    return [(int(s), np.flatnonzero(scene == s)) for s in np.unique(scene)]
+
+
+class BatchSensors:
+    """Proximity sensors of many hands, each hand in one of a fixed list of scenes.
+
+    Args:
+        scenes: The scenes, indexed by the ``scene`` argument of :meth:`read_cm`.
+        hand_radius_m: Radius of the hand sphere the rays start from [m].
+        range_m: Sensor range [m].
+    """
+
+    def __init__(
+        self,
+        scenes: Sequence[Scene],
+        hand_radius_m: float = HAND_RADIUS_M,
+        range_m: float = SENSOR_RANGE_M,
+    ) -> None:
+        self.scenes = tuple(scenes)
+        # The serial sensors validate the arguments and define the clear reading.
+        serial = [ProximitySensors(s, hand_radius_m, range_m) for s in self.scenes]
+        self.range_cm = serial[0].range_cm
+        self.boxes = SceneBoxes(self.scenes)
+        self.floor = np.array([s.floor for s in self.scenes])
+        self._offsets = hand_radius_m * SENSOR_DIRECTIONS
+        rot = self.boxes.rotation
+        # Ray directions in each box frame, as ``directions @ rot`` of the serial slab test.
+        local_d = np.stack(
+            [[SENSOR_DIRECTIONS @ rot[s, j] for j in range(rot.shape[1])] for s in range(len(rot))]
+        )
+        self._parallel = np.abs(local_d) < 1e-15
+        self._safe_d = np.where(self._parallel, 1.0, local_d)
+        self._has_mesh = np.array([bool(m) for m in self.boxes.meshes])
+        self._any_mesh = bool(self._has_mesh.any())
+
+    def distances_m(self, hand: FloatArray, scene: IntArray) -> FloatArray:
+        """Uncapped distances [m] along the six rays of each hand, shape (n, 6).
+
+        Args:
+            hand: Hand-sphere centres [m], shape (n, 3).
+            scene: Scene index of each hand, shape (n,).
+        """
+        origins = hand[:, None, :] + self._offsets  # (n, 6, 3)
+        best = np.full(origins.shape[:2], np.inf)
+        floor = self.floor[scene]
+        if some(floor):
+            oz = origins[:, :, 2]
+            dz = SENSOR_DIRECTIONS[:, 2]
+            down = dz < 0.0
+            safe = np.where(down, dz, -1.0)
+            plane = np.where(oz <= 0.0, 0.0, np.where(down, oz / -safe, np.inf))
+            best = np.where(floor[:, None], np.minimum(best, plane), best)
+        b = self.boxes
+        parallel, safe_d = self._parallel[scene], self._safe_d[scene]  # (n, k, 6, 3)
+        # Ray origins in each box frame, ``(origins - centre) @ rot`` as the serial test: one
+        # matrix product per scene and box (the same sums as the serial (6, 3) @ (3, 3)).
+        local_o = np.empty(parallel.shape)
+        for s, rows in scene_groups(scene):
+            o = origins[rows]
+            for j in range(b.n_boxes):
+                d = (o - b.center[s, j]).reshape(-1, 3)
+                local_o[rows, j] = (d @ b.rotation[s, j]).reshape(-1, 6, 3)
+        half = b.half[scene][:, :, None, :]
+        t1 = (-half - local_o) / safe_d
+        t2 = (half - local_o) / safe_d
+        t_lo = np.where(parallel, -np.inf, np.minimum(t1, t2))
+        t_hi = np.where(parallel, np.inf, np.maximum(t1, t2))
+        outside_slab = parallel & (np.abs(local_o) > half)
+        t_near = max3(t_lo)
+        t_far = min3(t_hi)
+        hit = (t_near <= t_far) & (t_far >= 0.0) & ~any3(outside_slab)
+        dist = np.where(hit, np.maximum(t_near, 0.0), np.inf)
+        for j in range(b.n_boxes):
+            best = np.minimum(best, dist[:, j])
+        if self._any_mesh and some(self._has_mesh[scene]):
+            for row in np.flatnonzero(self._has_mesh[scene]):
+                for _, obstacle in b.meshes[scene[row]]:
+                    best[row] = np.minimum(
+                        best[row], ray_mesh_distance(origins[row], SENSOR_DIRECTIONS, obstacle)
+                    )
+        return best
+
+    def read_cm(self, hand: FloatArray, scene: IntArray) -> FloatArray:
+        """Sensor readings [cm], shape (n, 6); exactly the range (10.0) when nothing is near."""
+        return np.minimum(self.distances_m(hand, scene) * 100.0, self.range_cm)
+
+
+__all__ = ["PAD_CENTER_M", "BatchSensors", "SceneBoxes", "scene_groups"]

@@ -1,0 +1,119 @@
+"""The reference back-end: one :meth:`oscar_kit.ReachTask.rollout` per trial.
+
+Why: this is the definition every faster back-end is checked against. Each trial runs the
+serial task loop of SPEC §5 with a :class:`oscar_kit.ControllerNetwork` built from the trial's
+weight matrices (:meth:`ControllerNetwork.from_matrices`), so the serial back-end *is* the
+toolkit's ordinary evaluation path, one trial at a time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.collision import Mode
+from oscar_kit.controller import Action, Observation, decode_action
+from oscar_kit.network import STAGES, ControllerNetwork, forward
+from oscar_kit.robot import Oscar6
+from oscar_kit.rollout.base import (
+    BatchResult,
+    RolloutBackend,
+    RunSettings,
+    TrialBatch,
+    check_networks,
+)
+from oscar_kit.rollout.contacts import check_scene_index
+from oscar_kit.scene import Scene, paper_scenes
+from oscar_kit.task import MAX_MOVES, OUTCOMES, ReachTask
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class MatrixController:
+    """A 9-16-7 network given by its weight matrices, for step limits that are not a stage's.
+
+    It acts exactly as :meth:`ControllerNetwork.act` with ``step_limit_deg`` in place of the
+    stage's limit.
+    """
+
+    def __init__(self, w_in: FloatArray, w_out: FloatArray, step_limit_deg: float) -> None:
+        self.w_in, self.w_out = w_in, w_out
+        self.step_limit_deg = step_limit_deg
+        self.step_limit_rad = math.radians(step_limit_deg)
+
+    def act(self, observation: Observation) -> Action:
+        """The network's move for an observation (reads only ``observation.vector``)."""
+        return decode_action(
+            forward(self.w_in, self.w_out, observation.vector), self.step_limit_rad
+        )
+
+
+class SerialBackend(RolloutBackend):
+    """Trials one after the other through :meth:`ReachTask.rollout`.
+
+    Args:
+        robot: The arm (the default OSCAR-6 if omitted).
+        scenes: Scenes indexed by ``TrialBatch.placement`` (the 12 paper scenes if omitted).
+    """
+
+    name = "serial"
+
+    def __init__(self, robot: Oscar6 | None = None, scenes: Sequence[Scene] | None = None) -> None:
+        self.robot = Oscar6() if robot is None else robot
+        self.scenes = tuple(paper_scenes() if scenes is None else scenes)
+        self._tasks: dict[tuple[int, Mode, float, int], ReachTask] = {}
+
+    def task(self, placement: int, mode: Mode, step_limit_deg: float, max_moves: int) -> ReachTask:
+        """The (cached) task of one scene and settings."""
+        key = (placement, mode, step_limit_deg, max_moves)
+        if key not in self._tasks:
+            self._tasks[key] = ReachTask(
+                self.robot, self.scenes[placement], mode, max_moves, step_limit_deg
+            )
+        return self._tasks[key]
+
+    def run(
+        self,
+        w_in: npt.ArrayLike,
+        w_out: npt.ArrayLike,
+        trials: TrialBatch,
+        *,
+        mode: Mode,
+        step_limit_deg: float,
+        max_moves: int = MAX_MOVES,
+    ) -> BatchResult:
+        """Run network *i* on trial *i*, one :meth:`ReachTask.rollout` each (see base)."""
+        settings = RunSettings.check(mode, step_limit_deg, max_moves)
+        n = len(trials)
+        wi, wo = check_networks(w_in, w_out, n)
+        placement = check_scene_index(trials.placement, len(self.scenes))
+        stage = next((s for s, deg in STAGES.items() if deg == settings.step_limit_deg), None)
+        outcome = np.zeros(n, dtype=np.int64)
+        score = np.zeros(n)
+        final_cm = np.zeros(n)
+        start_cm = np.zeros(n)
+        moves = np.zeros(n, dtype=np.int64)
+        final_q = np.zeros((n, self.robot.nq))
+        for i in range(n):
+            task = self.task(
+                int(placement[i]), settings.mode, settings.step_limit_deg, settings.max_moves
+            )
+            controller: ControllerNetwork | MatrixController
+            if stage is not None:
+                controller = ControllerNetwork.from_matrices(wi[i], wo[i], stage)
+            else:
+                controller = MatrixController(wi[i], wo[i], settings.step_limit_deg)
+            ep = task.rollout(controller, trials.start_q[i], trials.target[i])
+            outcome[i] = OUTCOMES.index(ep.outcome)
+            score[i] = ep.score
+            final_cm[i] = ep.final_distance_cm
+            start_cm[i] = ep.start_distance_cm
+            moves[i] = ep.moves
+            final_q[i] = ep.q[-1]
+        return BatchResult(outcome, score, final_cm, start_cm, moves, final_q)
+
+
+__all__ = ["MatrixController", "SerialBackend"]

@@ -128,6 +128,7 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every,
         primary_path=args.primary,
         workers=args.workers,
+        ray_address=args.ray_address,
     )
     run = EvolutionRun(config, args.out, progress=not args.json)
     result = run.run(resume=args.resume)
@@ -211,6 +212,11 @@ def build_parser() -> argparse.ArgumentParser:
     evo.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.npz")
     evo.add_argument("--checkpoint-every", type=int, default=10, metavar="N")
     evo.add_argument("--workers", type=int, default=1, help="worker processes for rollouts")
+    evo.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="run rollouts on Ray: local (start one on 127.0.0.1), auto, or HOST:PORT",
+    )
     evo.add_argument("--json", action="store_true", help="print a JSON summary only")
     evo.set_defaults(func=_cmd_evolve)
 

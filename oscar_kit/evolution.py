@@ -42,6 +42,8 @@ from oscar_kit.errors import FileFormatError, InvalidArgument
 from oscar_kit.evaluation import Report, evaluate
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.robot import Oscar6
+from oscar_kit.rollout import BatchedBackend, RolloutBackend, TrialBatch, run_secondary
+from oscar_kit.rollout.parallel import ProcessBackend, RayBackend
 from oscar_kit.sane import HierarchicalSANE, NetworkBatch, SANEParams, SANEState
 from oscar_kit.sane.operators import ranking
 from oscar_kit.scene import N_PAPER_PLACEMENTS, paper_scene
@@ -84,7 +86,10 @@ class EvolutionConfig:
         max_moves: Moves per stage per trial.
         primary_path: The fixed primary network (secondary stage only).
         final_protocol: Evaluate the overall best on the full SPEC §5 protocol at the end.
-        workers: Worker processes for the rollouts (1 = in this process).
+        workers: Worker processes for the rollouts (1 = batched rollouts in this process).
+        ray_address: Run the rollouts on Ray: ``"local"`` starts a local instance (127.0.0.1,
+            ``workers`` CPUs), ``"auto"`` or ``"HOST:PORT"`` attach to a running cluster.
+            Every back-end gives the same history bit for bit.
     """
 
     stage: str = "primary"
@@ -97,6 +102,7 @@ class EvolutionConfig:
     primary_path: str | None = None
     final_protocol: bool = True
     workers: int = 1
+    ray_address: str | None = None
 
     def __post_init__(self) -> None:
         if self.stage not in STAGES:
@@ -124,7 +130,7 @@ class EvolutionConfig:
         """Whether a saved config describes the same run (``generations`` may differ)."""
         mine = self.to_dict()
         theirs = dict(other)
-        for key in ("generations", "checkpoint_every", "final_protocol", "workers"):
+        for key in ("generations", "checkpoint_every", "final_protocol", "workers", "ray_address"):
             mine.pop(key, None)
             theirs.pop(key, None)
         return mine == theirs
@@ -166,13 +172,15 @@ class RunResult:
 
 
 class TrialRunner:
-    """Runs networks on trials in this process (one ``ReachTask`` per placement).
+    """Runs networks on trials through a rollout back-end (one ``ReachTask`` per placement
+    for drawing valid trials and starts).
 
     Args:
         robot: The arm.
         mode: Collision mode.
         max_moves: Moves per stage.
         primary: The fixed primary network for secondary-stage trials.
+        backend: The rollout back-end (in-process batched rollouts if omitted).
     """
 
     def __init__(
@@ -181,11 +189,13 @@ class TrialRunner:
         mode: Mode,
         max_moves: int = MAX_MOVES,
         primary: ControllerNetwork | None = None,
+        backend: RolloutBackend | None = None,
     ) -> None:
         self.robot = robot
         self.mode = mode
         self.max_moves = max_moves
         self.primary = primary
+        self.backend = BatchedBackend(robot) if backend is None else backend
         self._tasks: dict[tuple[int, float], ReachTask] = {}
 
     def task(self, placement: int, step_limit_deg: float) -> ReachTask:
@@ -197,34 +207,57 @@ class TrialRunner:
             )
         return self._tasks[key]
 
-    def run(self, networks: Sequence[ControllerNetwork], trials: TrialSet) -> Outcomes:
-        """Network ``i`` on trial ``i``; secondary networks start where the primary stopped."""
-        n = len(trials)
-        out = Outcomes(
-            np.zeros(n),
-            np.zeros(n),
-            np.zeros(n, np.int64),
-            np.zeros(n, np.int64),
-            np.zeros((n, self.robot.nq)),
+    def run_matrices(
+        self, w_in: FloatArray, w_out: FloatArray, trials: TrialSet, stage: str
+    ) -> Outcomes:
+        """Network *i* (weight matrices) on trial *i*; one network broadcasts over all trials.
+
+        Secondary networks take over where the fixed primary stopped or made its moves (a
+        primary that collided or moved illegally ends the trial: SPEC §6, as the evaluation's
+        :class:`~oscar_kit.controller.TwoStageController`); their score is measured from there.
+        """
+        batch = TrialBatch(trials.placement, trials.start_q, trials.target)
+        if stage == "secondary":
+            if self.primary is None:
+                raise InvalidArgument("secondary trials need the fixed primary network")
+            both = run_secondary(
+                self.backend,
+                self.primary,
+                w_in,
+                w_out,
+                batch,
+                mode=self.mode,
+                max_moves=self.max_moves,
+                primary_max_moves=self.max_moves,
+                handover="stopped",
+            )
+            result, moves = both.secondary, both.primary.moves + both.secondary.moves
+        else:
+            result = self.backend.run(
+                w_in,
+                w_out,
+                batch,
+                mode=self.mode,
+                step_limit_deg=PRIMARY_STEP_DEG,
+                max_moves=self.max_moves,
+            )
+            moves = result.moves
+        return Outcomes(
+            np.asarray(result.score, dtype=np.float64),
+            np.asarray(result.final_distance_cm, dtype=np.float64),
+            np.asarray(result.outcome, dtype=np.int64),
+            np.asarray(moves, dtype=np.int64),
+            np.asarray(result.final_q, dtype=np.float64),
         )
-        for i, net in enumerate(networks):
-            k = int(trials.placement[i])
-            start = trials.start_q[i]
-            moves = 0
-            if net.stage == "secondary":
-                if self.primary is None:
-                    raise InvalidArgument("secondary trials need the fixed primary network")
-                first = self.task(k, PRIMARY_STEP_DEG).rollout(
-                    self.primary, start, trials.target[i]
-                )
-                start, moves = first.q[-1], first.moves
-            ep = self.task(k, net.step_limit_deg).rollout(net, start, trials.target[i])
-            out.score[i] = ep.score
-            out.final_distance_cm[i] = ep.final_distance_cm
-            out.outcome[i] = OUTCOMES.index(ep.outcome)
-            out.moves[i] = moves + ep.moves
-            out.final_q[i] = ep.q[-1]
-        return out
+
+    def run(self, networks: Sequence[ControllerNetwork], trials: TrialSet) -> Outcomes:
+        """Network ``i`` on trial ``i`` (all of one stage)."""
+        stages = {n.stage for n in networks}
+        if len(stages) != 1:
+            raise InvalidArgument(f"networks of one stage expected, got {sorted(stages)}")
+        w_in = np.stack([n.w_in for n in networks])
+        w_out = np.stack([n.w_out for n in networks])
+        return self.run_matrices(w_in, w_out, trials, stages.pop())
 
 
 def sample_trials(
@@ -322,7 +355,10 @@ class EvolutionRun:
             self.primary = ControllerNetwork.load(config.primary_path)
             if self.primary.stage != "primary":
                 raise InvalidArgument(f"{config.primary_path!r} is a {self.primary.stage} network")
-        self.runner = TrialRunner(self.robot, config.mode, config.max_moves, self.primary)
+        self.backend = make_run_backend(config, self.robot)
+        self.runner = TrialRunner(
+            self.robot, config.mode, config.max_moves, self.primary, self.backend
+        )
         self._test = test_trials(self.robot, config.seed, self.runner)
 
     # ------------------------------------------------------------------ pieces
@@ -332,12 +368,15 @@ class EvolutionRun:
     def evaluate_generation(self, batch: NetworkBatch, generation: int) -> Outcomes:
         """Each network of the generation on its own training trial."""
         trials = training_trials(self.robot, self.config, generation, self.runner)
-        nets = [self._network(batch, i) for i in range(len(batch))]
-        return self.runner.run(nets, trials)
+        return self.runner.run_matrices(batch.w_in, batch.w_out, trials, self.config.stage)
 
     def test(self, net: ControllerNetwork) -> Outcomes:
         """A network on the run's 50 test trials (for a secondary: after the primary)."""
-        return self.runner.run([net] * len(self._test), self._test)
+        return self.runner.run_matrices(net.w_in, net.w_out, self._test, net.stage)
+
+    def close(self) -> None:
+        """Stop the rollout workers (if any)."""
+        self.backend.close()
 
     def final_evaluation(self, net: ControllerNetwork) -> Report:
         """The SPEC §5 protocol for a network (a secondary runs after the fixed primary)."""
@@ -463,8 +502,20 @@ class EvolutionRun:
         """Evolve to ``config.generations`` generations (continuing a checkpoint if ``resume``).
 
         ``stop_after`` ends the loop after that many generations of this call (without the final
-        evaluation): it stands for a killed run in tests.
+        evaluation): it stands for a killed run in tests. The rollout workers are stopped when
+        the call returns or raises.
         """
+        try:
+            return self._run(resume, callbacks, stop_after)
+        finally:
+            self.close()
+
+    def _run(
+        self,
+        resume: bool,
+        callbacks: Sequence[Callable[[dict[str, float]], None]],
+        stop_after: int | None,
+    ) -> RunResult:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         _atomic_write_text(
             self.out_dir / "config.json", json.dumps(self.config.to_dict(), indent=1)
@@ -572,6 +623,16 @@ class EvolutionRun:
             )
         self._write_history(history)
         return RunResult(self.out_dir, history, best, best_generation, report, state)
+
+
+def make_run_backend(config: EvolutionConfig, robot: Oscar6) -> RolloutBackend:
+    """The rollout back-end of a run's settings (batched, processes or Ray)."""
+    if config.ray_address is not None:
+        address = None if config.ray_address == "local" else config.ray_address
+        return RayBackend(robot, workers=config.workers, address=address)
+    if config.workers > 1:
+        return ProcessBackend(robot, workers=config.workers)
+    return BatchedBackend(robot)
 
 
 def replace_network(net: ControllerNetwork, metadata: dict[str, Any]) -> ControllerNetwork:

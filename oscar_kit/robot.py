@@ -285,6 +285,15 @@ class Oscar6:
         self._q = arr
         return arr
 
+    def hand_position_trusted(self, q: FloatArray) -> FloatArray:
+        """:meth:`hand_position` without input validation, for hot loops over configurations
+        the caller built itself (float64, shape (nq,), finite); keeps the update cache valid."""
+        arr = q.copy()
+        pin.framesForwardKinematics(self.model, self.data, arr)
+        arr.setflags(write=False)
+        self._q = arr
+        return np.array(self.data.oMf[self._hand_id].translation)
+
     def frame_id(self, frame: str) -> int:
         """Pinocchio id of ``frame``; raises :class:`UnknownFrame` listing the valid names."""
         if frame not in self.frame_names:

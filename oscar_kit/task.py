@@ -315,13 +315,14 @@ class ReachTask:
         low[0] = max(low[0], -START_JOINT1_RAD)
         high[0] = min(high[0], START_JOINT1_RAD)
         full = self._full_checker()
+        q = self.robot.neutral()
         for _ in range(max_tries):
-            q = self.robot.full_q(rng.uniform(low, high))
-            hand = self.robot.hand_position(q)
+            q[idx] = rng.uniform(low, high)  # finite and in range by construction
+            hand = self.robot.hand_position_trusted(q)
             if not in_reach_space(hand) or self.scene.obstacle_distance(hand) < OBSTACLE_MARGIN_M:
                 continue
             if not full.in_collision(q):
-                return q
+                return q.copy()
         raise InvalidArgument(f"no legal start found in {max_tries} draws for {self.scene!r}")
 
     def _full_checker(self) -> CollisionChecker:

@@ -21,6 +21,7 @@ from oscar_kit.rollout.batched import BatchedBackend
 from oscar_kit.rollout.contacts import BatchContacts, BodyPoses
 from oscar_kit.rollout.kinematics import ChainKinematics, Pose
 from oscar_kit.rollout.moves import MoveChecker
+from oscar_kit.rollout.parallel import ProcessBackend, RayBackend, WorkerSpec
 from oscar_kit.rollout.registry import BACKENDS, make_backend
 from oscar_kit.rollout.secondary import SecondaryResult, handoff, run_secondary
 from oscar_kit.rollout.sensors import BatchSensors
@@ -42,11 +43,14 @@ __all__ = [
     "MatrixController",
     "MoveChecker",
     "Pose",
+    "ProcessBackend",
+    "RayBackend",
     "RolloutBackend",
     "RunSettings",
     "SecondaryResult",
     "SerialBackend",
     "TrialBatch",
+    "WorkerSpec",
     "check_networks",
     "handoff",
     "make_backend",

@@ -277,6 +277,15 @@ class RolloutBackend(ABC):
     #: Registry name of the back-end.
     name: ClassVar[str]
 
+    def close(self) -> None:  # noqa: B027  (an intentional no-op default, not abstract)
+        """Release workers or other resources (nothing to release by default)."""
+
+    def __enter__(self) -> RolloutBackend:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     @abstractmethod
     def run(
         self,

@@ -1,0 +1,214 @@
+"""Rollouts on other processes: a local process pool, or a Ray cluster.
+
+Why: a SANE generation is 200 independent trials plus 50 test trials; splitting them over
+workers scales evolution past one core and past one machine. Back-ends hold python-fcl objects,
+which cannot be pickled, so every worker builds its own :class:`BatchedBackend` from a small
+picklable spec (the URDF path and the scenes). A batch is cut into contiguous chunks, one per
+worker, and the results are concatenated in order. The batched back-end's results do not depend
+on the batch size, so every back-end returns exactly what :class:`SerialBackend` returns, and an
+evolution gives the same history bit for bit whichever back-end runs it.
+
+Running on a real Ray cluster: start it (``ray start --head`` on one machine, ``ray start
+--address=HEAD:6379`` on the others, each with oscar_kit installed at the same version), then
+``oscar-kit evolve ... --ray-address HEAD:6379`` (or ``auto`` on a cluster node). Without an
+address (``--ray-address local``) a local Ray instance (no dashboard, ``workers`` CPUs) is
+started and stopped by the back-end. Ray binds its servers to the machine's node address and
+ignores a 127.0.0.1 node address on Linux (ray-project/ray#26293); to keep a local instance on
+the loopback interface only, run it in a network namespace (``unshare -n``), as the tests do.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from abc import abstractmethod
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.collision import Mode
+from oscar_kit.errors import DependencyNotInstalled, InvalidArgument
+from oscar_kit.robot import Oscar6
+from oscar_kit.rollout.base import BatchResult, RolloutBackend, TrialBatch, check_networks
+from oscar_kit.rollout.batched import BatchedBackend
+from oscar_kit.scene import Scene
+from oscar_kit.task import MAX_MOVES
+
+
+@dataclass(frozen=True)
+class WorkerSpec:
+    """What a worker needs to build its own back-end (picklable)."""
+
+    urdf_path: str
+    scenes: tuple[Scene, ...] | None
+
+    def build(self) -> BatchedBackend:
+        """A batched back-end for this spec."""
+        scenes = None if self.scenes is None else list(self.scenes)
+        return BatchedBackend(Oscar6(self.urdf_path), scenes)
+
+
+_WORKER: BatchedBackend | None = None
+
+
+def _init_worker(spec: WorkerSpec) -> None:
+    global _WORKER
+    _WORKER = spec.build()
+
+
+def _run_in_worker(args: tuple[Any, ...]) -> BatchResult:
+    w_in, w_out, trials, kwargs = args
+    if _WORKER is None:
+        raise InvalidArgument("worker process was not initialised")
+    return _WORKER.run(w_in, w_out, trials, **kwargs)
+
+
+def _chunks(n: int, parts: int) -> list[np.ndarray]:
+    return [c for c in np.array_split(np.arange(n), parts) if len(c)]
+
+
+class _SplitBackend(RolloutBackend):
+    """Cuts a batch into one contiguous chunk per worker and concatenates the results."""
+
+    workers: int
+
+    @abstractmethod
+    def _map(self, jobs: list[tuple[Any, ...]]) -> list[BatchResult]:
+        """Run the chunk jobs in order on the workers."""
+
+    def run(
+        self,
+        w_in: npt.ArrayLike,
+        w_out: npt.ArrayLike,
+        trials: TrialBatch,
+        *,
+        mode: Mode,
+        step_limit_deg: float,
+        max_moves: int = MAX_MOVES,
+    ) -> BatchResult:
+        """Network *i* on trial *i* (or one network on all), split over the workers."""
+        n = len(trials)
+        wi, wo = check_networks(w_in, w_out, n)
+        kwargs = {"mode": mode, "step_limit_deg": step_limit_deg, "max_moves": max_moves}
+        jobs = [
+            (wi[rows], wo[rows], trials.take(rows), kwargs) for rows in _chunks(n, self.workers)
+        ]
+        return BatchResult.concatenate(self._map(jobs))
+
+
+class ProcessBackend(_SplitBackend):
+    """Batched rollouts on ``workers`` local worker processes.
+
+    Args:
+        robot: The arm (its URDF path is sent to the workers).
+        scenes: Scenes indexed by placement (the 12 paper scenes if omitted).
+        workers: Number of worker processes (>= 1).
+    """
+
+    name = "processes"
+
+    def __init__(
+        self, robot: Oscar6 | None = None, scenes: Sequence[Scene] | None = None, workers: int = 2
+    ) -> None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise InvalidArgument(f"workers must be a positive integer, got {workers!r}")
+        robot = Oscar6() if robot is None else robot
+        self.workers = workers
+        spec = WorkerSpec(str(robot.urdf_path), None if scenes is None else tuple(scenes))
+        # "spawn": a forked child would inherit BLAS threads and python-fcl state.
+        context = multiprocessing.get_context("spawn")
+        self._pool = ProcessPoolExecutor(
+            workers, mp_context=context, initializer=_init_worker, initargs=(spec,)
+        )
+
+    def _map(self, jobs: list[tuple[Any, ...]]) -> list[BatchResult]:
+        return list(self._pool.map(_run_in_worker, jobs))
+
+    def close(self) -> None:
+        """Stop the worker processes."""
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _import_ray() -> Any:
+    try:
+        import ray
+    except ImportError as exc:
+        raise DependencyNotInstalled(
+            "the Ray back-end needs Ray: pip install 'oscar_kit[ray]' (or pip install ray)"
+        ) from exc
+    return ray
+
+
+class RayBackend(_SplitBackend):
+    """Batched rollouts on Ray actors, one per worker.
+
+    Args:
+        robot: The arm (its URDF path is sent to the actors: install oscar_kit on every node).
+        scenes: Scenes indexed by placement (the 12 paper scenes if omitted).
+        workers: Number of actors.
+        address: A running cluster (``"auto"`` or ``"HOST:PORT"``); ``None`` starts a local
+            instance with ``workers`` CPUs and no dashboard, stopped by :meth:`close`.
+    """
+
+    name = "ray"
+
+    def __init__(
+        self,
+        robot: Oscar6 | None = None,
+        scenes: Sequence[Scene] | None = None,
+        workers: int = 2,
+        address: str | None = None,
+    ) -> None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise InvalidArgument(f"workers must be a positive integer, got {workers!r}")
+        ray = _import_ray()
+        robot = Oscar6() if robot is None else robot
+        self.workers = workers
+        self._owns_ray = False
+        if not ray.is_initialized():
+            if address is None:
+                ray.init(
+                    num_cpus=workers,
+                    include_dashboard=False,
+                    log_to_driver=False,
+                    configure_logging=False,
+                )
+            else:
+                ray.init(address=address, log_to_driver=False, configure_logging=False)
+            self._owns_ray = True
+        spec = WorkerSpec(str(robot.urdf_path), None if scenes is None else tuple(scenes))
+        actor = ray.remote(num_cpus=1)(_RayWorker)
+        self._actors = [actor.remote(spec) for _ in range(workers)]
+        self._ray = ray
+
+    def _map(self, jobs: list[tuple[Any, ...]]) -> list[BatchResult]:
+        futures = [
+            self._actors[i % len(self._actors)].run.remote(job) for i, job in enumerate(jobs)
+        ]
+        return list(self._ray.get(futures))
+
+    def close(self) -> None:
+        """Stop the actors, and the local Ray instance if this back-end started it."""
+        for actor in self._actors:
+            self._ray.kill(actor)
+        self._actors = []
+        if self._owns_ray:
+            self._ray.shutdown()
+            self._owns_ray = False
+
+
+class _RayWorker:
+    """A Ray actor holding one batched back-end."""
+
+    def __init__(self, spec: WorkerSpec) -> None:
+        self.backend = spec.build()
+
+    def run(self, job: tuple[Any, ...]) -> BatchResult:
+        w_in, w_out, trials, kwargs = job
+        return self.backend.run(w_in, w_out, trials, **kwargs)
+
+
+__all__ = ["ProcessBackend", "RayBackend", "WorkerSpec"]

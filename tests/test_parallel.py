@@ -1,0 +1,117 @@
+"""Process and Ray back-ends return exactly the batched results; evolution histories are
+identical whichever back-end runs them. The Ray test starts a local two-CPU instance on
+127.0.0.1 (no dashboard) and stops it."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from oscar_kit.evolution import EvolutionConfig, EvolutionRun
+from oscar_kit.rollout import BatchedBackend, ProcessBackend, TrialBatch, moving_networks
+from oscar_kit.rollout.workloads import protocol_batch
+from oscar_kit.sane import SANEParams
+
+
+@pytest.fixture(scope="module")
+def workload(robot):
+    trials = protocol_batch(robot, seed=1)
+    trials = trials.take(np.arange(300))
+    w_in, w_out = moving_networks(np.random.default_rng(4), len(trials))
+    return w_in, w_out, trials
+
+
+def _same(a, b) -> None:
+    for field in ("outcome", "score", "final_distance_cm", "moves", "final_q"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+
+
+def _reference(robot, workload, mode):
+    w_in, w_out, trials = workload
+    return BatchedBackend(robot).run(w_in, w_out, trials, mode=mode, step_limit_deg=5.0)
+
+
+@pytest.mark.parametrize("mode", ["hand", "full_arm"])
+def test_process_backend_equals_batched(robot, workload, mode) -> None:
+    w_in, w_out, trials = workload
+    with ProcessBackend(robot, workers=2) as backend:
+        result = backend.run(w_in, w_out, trials, mode=mode, step_limit_deg=5.0)
+    _same(result, _reference(robot, workload, mode))
+    counts = result.counts()
+    assert counts["collision"] > 0 and counts["illegal"] > 0
+
+
+_RAY_CHILD = """
+import json, numpy as np, ray, oscar_kit as ok
+from oscar_kit.rollout import BatchedBackend, RayBackend, moving_networks
+from oscar_kit.rollout.workloads import protocol_batch
+robot = ok.Oscar6()
+trials = protocol_batch(robot, seed=1).take(np.arange(300))
+w_in, w_out = moving_networks(np.random.default_rng(4), len(trials))
+ref = BatchedBackend(robot).run(w_in, w_out, trials, mode="hand", step_limit_deg=5.0)
+backend = RayBackend(robot, workers=2)
+try:
+    nodes = [n["NodeManagerAddress"] for n in ray.nodes()]
+    gcs = ray.get_runtime_context().gcs_address
+    got = backend.run(w_in, w_out, trials, mode="hand", step_limit_deg=5.0)
+finally:
+    backend.close()
+same = all(np.array_equal(getattr(ref, f), getattr(got, f))
+           for f in ("outcome", "score", "final_distance_cm", "moves", "final_q"))
+print(json.dumps({"nodes": nodes, "gcs": gcs, "same": same, "down": not ray.is_initialized(),
+                  "counts": got.counts()}))
+"""
+
+
+def test_ray_backend_on_a_local_two_cpu_instance(tmp_path) -> None:
+    """A local Ray instance started by the test, in a network namespace whose only interface
+    is the loopback (Ray binds to the node address, not to 127.0.0.1), stopped by the test."""
+    pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'oscar_kit[ray]'")
+    if subprocess.run(["unshare", "-n", "true"], capture_output=True).returncode != 0:
+        pytest.skip("needs a network namespace (unshare -n, as root) to keep Ray on 127.0.0.1")
+    script = tmp_path / "ray_child.py"
+    script.write_text(_RAY_CHILD)
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    proc = subprocess.Popen(
+        ["unshare", "-n", "bash", "-c", f"ip link set lo up && exec {sys.executable} {script}"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:  # stop the instance by its own process id
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err[-2000:]
+    result = json.loads(out.strip().splitlines()[-1])
+    assert result["nodes"] == ["127.0.0.1"] and result["gcs"].startswith("127.0.0.1:")
+    assert result["same"] and result["down"]
+    assert result["counts"]["collision"] > 0
+
+
+def test_evolution_history_identical_across_backends(robot, tmp_path) -> None:
+    params = SANEParams(n_neurons=80, n_blueprints=20)
+    base = dict(generations=3, seed=5, params=params, final_protocol=False, mode="full_arm")
+    one = EvolutionRun(EvolutionConfig(**base), tmp_path / "a", robot=robot, progress=False).run()
+    two = EvolutionRun(
+        EvolutionConfig(**base, workers=2), tmp_path / "b", robot=robot, progress=False
+    ).run()
+
+    def strip(history):
+        return [{k: v for k, v in row.items() if k != "wall_time_s"} for row in history]
+
+    assert strip(one.history) == strip(two.history)
+    assert one.state.equals(two.state)
+
+
+def test_trial_batch_is_what_the_runner_uses(robot) -> None:
+    trials = protocol_batch(robot, seed=0)
+    assert isinstance(trials, TrialBatch) and len(trials) == 587

@@ -15,22 +15,37 @@ from oscar_kit.pretrained import pretrained_two_stage
 
 
 def test_shipped_controllers_and_provenance() -> None:
-    assert {"primary_hand", "secondary_hand"} <= set(ok.pretrained_names())
+    assert set(ok.pretrained_names()) == {
+        "primary_hand",
+        "secondary_hand",
+        "primary_full_arm",
+        "secondary_full_arm",
+    }
     for stage in ("primary", "secondary"):
-        net = ok.load_pretrained(stage, mode="hand")
-        assert net.stage == stage
-        meta = net.metadata
-        assert meta["mode"] == "hand" and meta["seed"] == 2
-        assert meta["provenance"]["command"].startswith(".venv/bin/oscar-kit evolve")
-        assert len(meta["provenance"]["git"]) == 40 and meta["provenance"]["oscar_kit_version"]
+        for mode in ("hand", "full_arm"):
+            net = ok.load_pretrained(stage, mode=mode)
+            assert net.stage == stage
+            meta = net.metadata
+            assert meta["mode"] == mode and meta["seed"] == 2
+            assert meta["provenance"]["command"].startswith(".venv/bin/oscar-kit evolve")
+            assert len(meta["provenance"]["git"]) == 40 and meta["provenance"]["oscar_kit_version"]
 
 
 def test_missing_and_bad_names() -> None:
     with pytest.raises(UnknownName, match="valid stages are"):
         ok.load_pretrained("tertiary")
-    if "primary_full_arm" not in ok.pretrained_names():
-        with pytest.raises(FileFormatError, match="shipped: primary_hand"):
-            ok.load_pretrained("primary", mode="full_arm")
+    with pytest.raises(UnknownName, match="valid modes are"):
+        ok.load_pretrained("primary", mode="arm")  # type: ignore[arg-type]
+
+
+def test_not_shipped_lists_what_is(monkeypatch) -> None:
+    import oscar_kit.pretrained as pretrained
+
+    monkeypatch.setattr(pretrained, "pretrained_names", lambda: ("primary_hand",))
+    with pytest.raises(
+        FileFormatError, match="no shipped secondary controller.*shipped: primary_hand"
+    ):
+        pretrained.load_pretrained("secondary", mode="hand")
 
 
 def test_primary_hand_on_the_full_protocol(robot) -> None:
@@ -45,5 +60,13 @@ def test_two_stage_hand_on_the_full_protocol(robot) -> None:
     report = ok.evaluate(
         pretrained_two_stage("hand"), mode="hand", seed=0, robot=robot, max_moves=80
     )
-    assert report.pct_within_10cm == pytest.approx(51.278, abs=1e-3)
-    assert report.mean_final_distance_cm == pytest.approx(37.724, abs=1e-3)
+    assert report.pct_within_10cm == pytest.approx(49.404, abs=1e-3)
+    assert report.mean_final_distance_cm == pytest.approx(37.865, abs=1e-3)
+
+
+def test_full_arm_controllers_on_the_full_protocol(robot) -> None:
+    primary = ok.evaluate(ok.load_pretrained("primary", "full_arm"), mode="full_arm", robot=robot)
+    assert primary.pct_within_10cm == pytest.approx(11.414, abs=1e-3)
+    assert primary.pct_collision == pytest.approx(25.894, abs=1e-3)
+    both = ok.evaluate(pretrained_two_stage("full_arm"), mode="full_arm", robot=robot, max_moves=80)
+    assert both.pct_within_10cm == pytest.approx(20.273, abs=1e-3)

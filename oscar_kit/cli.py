@@ -157,7 +157,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from oscar_kit.reproduce import Plan, reproduce
 
     plan = Plan.quick() if args.quick else Plan.full()
-    results = reproduce(args.out, plan, progress=not args.json)
+    results = reproduce(args.out, plan, progress=not args.json, workers=args.workers)
     if args.json:
         print(json.dumps(results))
     else:
@@ -232,6 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     size.add_argument("--quick", action="store_true", help="a reduced version (a few minutes)")
     size.add_argument("--full", action="store_true", help="the full experiment (default)")
     rep.add_argument("--out", default="reproduction", metavar="DIR", help="output folder")
+    rep.add_argument("--workers", type=int, default=1, help="worker processes for rollouts")
     rep.add_argument("--json", action="store_true", help="print results.json only")
     rep.set_defaults(func=_cmd_reproduce)
     return parser

@@ -94,6 +94,7 @@ def reproduce(
     robot: Oscar6 | None = None,
     progress: bool = True,
     resume: bool = True,
+    workers: int = 1,
 ) -> dict[str, Any]:
     """Run the experiment of ``plan`` into ``out_dir``; returns the ``results.json`` data.
 
@@ -128,6 +129,7 @@ def reproduce(
                 seed=seed,
                 mode=mode,
                 params=plan.params,
+                workers=workers,
             )
             primaries.append(_run(cfg, out / mode / f"primary_seed{seed}", robot, progress, resume))
         for seed, primary in enumerate(primaries):
@@ -138,6 +140,7 @@ def reproduce(
                 mode=mode,
                 params=plan.params,
                 primary_path=str(primary.out_dir / "best.npz"),
+                workers=workers,
             )
             secondaries.append(
                 _run(cfg, out / mode / f"secondary_seed{seed}", robot, progress, resume)

@@ -140,38 +140,43 @@ def protocol_trials(
     return trials, skipped
 
 
-def summarize(
-    episodes: Sequence[Episode],
+def summarize_arrays(
     *,
+    final_distance_cm: npt.ArrayLike,
+    outcome: Sequence[str],
+    moves: npt.ArrayLike,
+    score: npt.ArrayLike,
+    placement: Sequence[int | None],
     controller: str,
     mode: str,
     seed: int,
     skipped: int,
     wall_time_s: float,
-    keep_episodes: bool = False,
+    episodes: Sequence[Episode] = (),
 ) -> Report:
-    """Aggregate episodes into a :class:`Report`."""
-    n = len(episodes)
-    dist = np.array([e.final_distance_cm for e in episodes])
-    outcome = [e.outcome for e in episodes]
+    """A :class:`Report` from per-trial results (one entry per trial in every argument)."""
+    dist = np.asarray(final_distance_cm, dtype=np.float64)
+    outcomes = np.asarray(outcome)
+    places = list(placement)
+    n = len(dist)
 
-    def pct(mask: Iterable[bool]) -> float:
-        values = list(mask)
-        return 100.0 * sum(values) / len(values) if values else math.nan
+    def pct(mask: npt.ArrayLike) -> float:
+        values = np.asarray(mask, dtype=bool)
+        return float(100.0 * values.sum() / len(values)) if len(values) else math.nan
 
     per = []
-    for k in sorted({e.placement for e in episodes if e.placement is not None}):
-        sub = [e for e in episodes if e.placement == k]
+    for k in sorted({p for p in places if p is not None}):
+        rows = np.array([p == k for p in places])
         per.append(
             PlacementStats(
                 placement=k,
-                n_trials=len(sub),
-                pct_collision=pct(e.outcome == "collision" for e in sub),
-                pct_within_10cm=pct(e.final_distance_cm < 10.0 for e in sub),
-                mean_final_distance_cm=float(np.mean([e.final_distance_cm for e in sub])),
+                n_trials=int(rows.sum()),
+                pct_collision=pct(outcomes[rows] == "collision"),
+                pct_within_10cm=pct(dist[rows] < 10.0),
+                mean_final_distance_cm=float(np.mean(dist[rows])),
             )
         )
-    counts = {o: pct(x == o for x in outcome) for o in OUTCOMES}
+    counts = {o: pct(outcomes == o) for o in OUTCOMES}
     return Report(
         controller=controller,
         mode=mode,
@@ -186,11 +191,37 @@ def summarize(
         pct_illegal=counts["illegal"],
         pct_stopped=counts["stopped"],
         pct_max_moves=counts["max_moves"],
-        mean_moves=float(np.mean([e.moves for e in episodes])) if n else math.nan,
-        mean_score=float(np.mean([e.score for e in episodes])) if n else math.nan,
+        mean_moves=float(np.mean(np.asarray(moves))) if n else math.nan,
+        mean_score=float(np.mean(np.asarray(score, dtype=np.float64))) if n else math.nan,
         per_placement=tuple(per),
         wall_time_s=wall_time_s,
-        episodes=tuple(episodes) if keep_episodes else (),
+        episodes=tuple(episodes),
+    )
+
+
+def summarize(
+    episodes: Sequence[Episode],
+    *,
+    controller: str,
+    mode: str,
+    seed: int,
+    skipped: int,
+    wall_time_s: float,
+    keep_episodes: bool = False,
+) -> Report:
+    """Aggregate episodes into a :class:`Report`."""
+    return summarize_arrays(
+        final_distance_cm=[e.final_distance_cm for e in episodes],
+        outcome=[e.outcome for e in episodes],
+        moves=[e.moves for e in episodes],
+        score=[e.score for e in episodes],
+        placement=[e.placement for e in episodes],
+        controller=controller,
+        mode=mode,
+        seed=seed,
+        skipped=skipped,
+        wall_time_s=wall_time_s,
+        episodes=episodes if keep_episodes else (),
     )
 
 
@@ -251,4 +282,12 @@ def evaluate(
     )
 
 
-__all__ = ["PlacementStats", "Report", "Trial", "evaluate", "protocol_trials", "summarize"]
+__all__ = [
+    "PlacementStats",
+    "Report",
+    "Trial",
+    "evaluate",
+    "protocol_trials",
+    "summarize",
+    "summarize_arrays",
+]

@@ -37,9 +37,9 @@ import numpy as np
 import numpy.typing as npt
 
 from oscar_kit.collision import Mode, check_mode
-from oscar_kit.controller import PRIMARY_STEP_DEG, SECONDARY_STEP_DEG, TwoStageController
+from oscar_kit.controller import PRIMARY_STEP_DEG, SECONDARY_STEP_DEG
 from oscar_kit.errors import FileFormatError, InvalidArgument
-from oscar_kit.evaluation import Report, evaluate
+from oscar_kit.evaluation import Report
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.robot import Oscar6
 from oscar_kit.rollout import BatchedBackend, RolloutBackend, TrialBatch, run_secondary
@@ -379,21 +379,25 @@ class EvolutionRun:
         self.backend.close()
 
     def final_evaluation(self, net: ControllerNetwork) -> Report:
-        """The SPEC §5 protocol for a network (a secondary runs after the fixed primary)."""
+        """The SPEC §5 protocol for a network (a secondary runs after the fixed primary), on
+        the run's rollout back-end (the same report as :func:`oscar_kit.evaluate`)."""
+        from oscar_kit.rollout.evaluate import evaluate_networks
+
         if net.stage == "secondary" and self.primary is not None:
-            staged = TwoStageController(
-                self.primary, net, self.config.max_moves, self.config.max_moves
-            )
-            return evaluate(
-                staged,
-                self.config.mode,
-                seed=0,
+            return evaluate_networks(
+                self.primary,
+                net,
+                mode=self.config.mode,
                 robot=self.robot,
-                max_moves=2 * self.config.max_moves,
-                step_limit_deg=PRIMARY_STEP_DEG,
+                backend=self.backend,
+                max_moves=self.config.max_moves,
             )
-        return evaluate(
-            net, self.config.mode, seed=0, robot=self.robot, max_moves=self.config.max_moves
+        return evaluate_networks(
+            net,
+            mode=self.config.mode,
+            robot=self.robot,
+            backend=self.backend,
+            max_moves=self.config.max_moves,
         )
 
     def _metadata(self, generation: int, test: dict[str, float]) -> dict[str, Any]:

@@ -1,0 +1,96 @@
+"""The SPEC §5 test protocol for networks on a rollout back-end.
+
+Why: :func:`oscar_kit.evaluate` runs trials one by one (any controller, keeping episodes);
+for networks the same protocol on the batched back-end is an order of magnitude faster, and
+evolution runs evaluate every best network this way. It gives the same :class:`Report` as
+``evaluate`` (``tests/test_rollout_evaluate.py`` compares them): same trials, same outcomes, same
+distances. For a primary followed by a secondary, the secondary takes over where the primary
+stopped or made its 40 moves, as :class:`~oscar_kit.controller.TwoStageController` does in
+``evaluate`` (one task of 80 moves): a secondary that spends its 40 moves before the task's
+limit is halted by that controller, which ``evaluate`` reports as ``"stopped"``, and so does
+this function; at the task's limit it is ``"max_moves"`` in both.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from oscar_kit.collision import Mode, check_mode
+from oscar_kit.evaluation import Report, protocol_trials, summarize_arrays
+from oscar_kit.network import ControllerNetwork
+from oscar_kit.robot import Oscar6
+from oscar_kit.rollout.base import CODE_MAX_MOVES, CODE_STOPPED, RolloutBackend, TrialBatch
+from oscar_kit.rollout.batched import BatchedBackend
+from oscar_kit.rollout.secondary import run_secondary
+from oscar_kit.task import MAX_MOVES, OUTCOMES
+
+
+def evaluate_networks(
+    primary: ControllerNetwork,
+    secondary: ControllerNetwork | None = None,
+    *,
+    mode: Mode = "hand",
+    seed: int = 0,
+    robot: Oscar6 | None = None,
+    backend: RolloutBackend | None = None,
+    max_moves: int = MAX_MOVES,
+) -> Report:
+    """The test protocol for a network (or a primary then a secondary) on ``backend``."""
+    mode = check_mode(mode)
+    started = time.perf_counter()
+    robot = Oscar6() if robot is None else robot
+    backend = BatchedBackend(robot) if backend is None else backend
+    trials, skipped = protocol_trials(robot, seed)
+    batch = TrialBatch.from_trials(trials)
+    if secondary is None:
+        result = backend.run(
+            primary.w_in,
+            primary.w_out,
+            batch,
+            mode=mode,
+            step_limit_deg=primary.step_limit_deg,
+            max_moves=max_moves,
+        )
+        codes, moves, score = result.outcome, result.moves, result.score
+        distance, name = result.final_distance_cm, primary.name
+    else:
+        both = run_secondary(
+            backend,
+            primary,
+            secondary.w_in,
+            secondary.w_out,
+            batch,
+            mode=mode,
+            max_moves=max_moves,
+            primary_max_moves=max_moves,
+            handover="stopped",
+        )
+        final = both.secondary
+        moves = both.primary.moves + np.where(both.handed_over, final.moves, 0)
+        # evaluate() runs the pair in one task of 2 * max_moves moves: a secondary that spends
+        # its budget before the task's limit is halted by the controller ("stopped").
+        halted = both.handed_over & (final.outcome == CODE_MAX_MOVES) & (moves < 2 * max_moves)
+        codes = np.where(halted, CODE_STOPPED, final.outcome)
+        start_m = both.primary.start_distance_cm / 100.0
+        final_m = final.final_distance_cm / 100.0
+        score = np.where(
+            start_m > 0, (start_m - final_m) / np.where(start_m > 0, start_m, 1.0), 0.0
+        )
+        distance, name = final.final_distance_cm, "primary+secondary"
+    return summarize_arrays(
+        final_distance_cm=distance,
+        outcome=[OUTCOMES[int(c)] for c in codes],
+        moves=moves,
+        score=score,
+        placement=[t.placement for t in trials],
+        controller=name,
+        mode=mode,
+        seed=seed,
+        skipped=skipped,
+        wall_time_s=time.perf_counter() - started,
+    )
+
+
+__all__ = ["evaluate_networks"]

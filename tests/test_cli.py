@@ -84,3 +84,33 @@ def test_demo_main_job(tmp_path) -> None:
     page = tmp_path / "dls_vs_evolved.html"
     assert page.is_file() and page.stat().st_size > 500_000
     assert "meshcat page" in result.stdout
+
+
+def test_bench_json_is_one_object() -> None:
+    import json
+
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "oscar_kit.cli",
+            "bench",
+            "--json",
+            "--trials",
+            "20",
+            "--repeats",
+            "1",
+            "--no-mujoco",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=600,
+    )
+    report = json.loads(result.stdout)
+    assert set(report["modes"]) == {"hand", "full_arm"}
+    assert report["batch_size"] == 20
+    for mode in ("hand", "full_arm"):
+        data = report["modes"][mode]
+        assert data["outcomes"]["serial"] == data["outcomes"]["batched"]  # same 20 trials
+        assert data["moves_per_s"]["batched"] > 0 and data["moves_per_s"]["serial"] > 0

@@ -112,6 +112,30 @@ def test_evolution_history_identical_across_backends(robot, tmp_path) -> None:
     assert one.state.equals(two.state)
 
 
+def test_empty_batch_on_every_backend(robot) -> None:
+    """No trial to run (e.g. no primary handed over to the secondary) is an empty result."""
+    empty = TrialBatch(np.zeros(0, np.int64), np.zeros((0, 6)), np.zeros((0, 3)))
+    w_in, w_out = np.zeros((0, 16, 9)), np.zeros((0, 7, 16))
+    with ProcessBackend(robot, workers=2) as backend:
+        result = backend.run(w_in, w_out, empty, mode="full_arm", step_limit_deg=1.0)
+    assert len(result) == 0 and result.final_q.shape == (0, 6)
+
+
+def test_secondary_when_no_primary_hands_over(robot) -> None:
+    from oscar_kit.rollout import run_secondary
+
+    trials = protocol_batch(robot, seed=0).take(np.arange(10))
+    # A primary that drives joint 2 at full speed and never stops: every trial is refused a
+    # move (a joint limit, the floor or the box) before it could hand over.
+    w_in = np.zeros((16, 9))
+    w_out = np.zeros((7, 16))
+    w_out[2, :], w_out[3, :], w_out[6, :] = 10.0, 10.0, -10.0
+    with ProcessBackend(robot, workers=2) as backend:
+        both = run_secondary(backend, (w_in, w_out), w_in, w_out, trials, mode="full_arm")
+    assert not both.handed_over.any()
+    assert np.all(both.secondary.score == 0.0)
+
+
 def test_trial_batch_is_what_the_runner_uses(robot) -> None:
     trials = protocol_batch(robot, seed=0)
     assert isinstance(trials, TrialBatch) and len(trials) == 587

@@ -96,6 +96,8 @@ class _SplitBackend(RolloutBackend):
         jobs = [
             (wi[rows], wo[rows], trials.take(rows), kwargs) for rows in _chunks(n, self.workers)
         ]
+        if not jobs:  # an empty batch (e.g. no trial reached the secondary): one empty job
+            jobs = [(wi, wo, trials, kwargs)]
         return BatchResult.concatenate(self._map(jobs))
 
 

@@ -257,7 +257,8 @@ def report_markdown(results: dict[str, Any]) -> str:
         f"{plan['n_runs']} runs per stage, {plan['primary_generations']} primary and "
         f"{plan['secondary_generations']} secondary generations, SANE populations "
         f"{plan['params']['n_neurons']} neurons / {plan['params']['n_blueprints']} blueprints. "
-        f"Wall time {results['wall_time_s']:.0f} s.",
+        f"Wall time of this invocation {results['wall_time_s']:.0f} s (runs finished earlier "
+        "are reused from their checkpoints).",
         "",
         "| result | paper | requirement | "
         + " | ".join(f"ours, {m}" for m in results["modes"])

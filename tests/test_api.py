@@ -13,6 +13,21 @@ MODULES = [
     "oscar_kit.scene",
     "oscar_kit.collision",
     "oscar_kit.sensors",
+    "oscar_kit.controller",
+    "oscar_kit.network",
+    "oscar_kit.targets",
+    "oscar_kit.task",
+    "oscar_kit.evaluation",
+    "oscar_kit.env",
+    "oscar_kit.sane",
+    "oscar_kit.evolution",
+    "oscar_kit.rollout",
+    "oscar_kit.viz",
+    "oscar_kit.pretrained",
+    "oscar_kit.reproduce",
+    "oscar_kit.demo",
+    "oscar_kit.budget",
+    "baselines",
 ]
 
 

@@ -7,13 +7,17 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from baselines.camera_linear import CameraLinearController
 from baselines.dls import DLSController
+from baselines.joint_path import JointPathController
 from oscar_kit.controller import Controller
 from oscar_kit.errors import UnknownName
 from oscar_kit.robot import Oscar6
 
 BASELINES: dict[str, Callable[[Oscar6], Controller]] = {
     "dls": lambda robot: DLSController(robot),
+    "joint-path": lambda robot: JointPathController(robot),
+    "camera-linear": lambda robot: CameraLinearController(robot),
 }
 
 
@@ -24,4 +28,10 @@ def make_baseline(name: str, robot: Oscar6) -> Controller:
     return BASELINES[name](robot)
 
 
-__all__ = ["BASELINES", "DLSController", "make_baseline"]
+__all__ = [
+    "BASELINES",
+    "CameraLinearController",
+    "DLSController",
+    "JointPathController",
+    "make_baseline",
+]

@@ -17,6 +17,7 @@ from oscar_kit.collision import (
 from oscar_kit.controller import Action, Controller, Observation
 from oscar_kit.errors import OscarError
 from oscar_kit.evaluation import Report, evaluate
+from oscar_kit.ik import ElbowArmIK
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.pretrained import load_pretrained, pretrained_names
 from oscar_kit.robot import LinkShape, Oscar6, default_urdf_path
@@ -49,6 +50,7 @@ __all__ = [
     "Contact",
     "Controller",
     "ControllerNetwork",
+    "ElbowArmIK",
     "Episode",
     "LinkShape",
     "Observation",

@@ -112,6 +112,10 @@ class RobotMismatch(OscarError, ValueError):
         self.got = got
 
 
+class UnsupportedRobot(OscarError, ValueError):
+    """A robot lacks the structure an algorithm needs (e.g. closed-form IK for a given layout)."""
+
+
 class ViewerError(OscarError, RuntimeError):
     """A viewer's server did not start, stopped answering, or the viewer is already closed."""
 
@@ -138,6 +142,7 @@ __all__ = [
     "UnknownFrame",
     "UnknownMode",
     "UnknownName",
+    "UnsupportedRobot",
     "ViewerError",
     "check_choice",
 ]

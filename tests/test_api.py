@@ -17,6 +17,7 @@ MODULES = [
     "oscar_kit.network",
     "oscar_kit.targets",
     "oscar_kit.task",
+    "oscar_kit.ik",
     "oscar_kit.evaluation",
     "oscar_kit.env",
     "oscar_kit.sane",

@@ -56,7 +56,10 @@ def test_evaluate_table(capsys) -> None:
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["evaluate", "--baseline", "rrt"], "unknown baseline 'rrt'; valid baselines are: 'dls'"),
+        (
+            ["evaluate", "--baseline", "rrt"],
+            "unknown baseline 'rrt'; valid baselines are: 'camera-linear', 'dls', 'joint-path'",
+        ),
         (["evaluate", "--baseline", "dls", "--mode", "arm"], "valid modes are: 'hand', 'full_arm'"),
         (["evaluate", "--controller", "/no/such.npz"], "network file not found"),
     ],

@@ -58,7 +58,9 @@ def test_joint_clamping(robot) -> None:
 def test_registry_and_bad_parameters(robot) -> None:
     assert "dls" in BASELINES
     assert isinstance(make_baseline("dls", robot), DLSController)
-    with pytest.raises(UnknownName, match="valid baselines are: 'dls'"):
+    with pytest.raises(
+        UnknownName, match="valid baselines are: 'camera-linear', 'dls', 'joint-path'"
+    ):
         make_baseline("rrt", robot)
     with pytest.raises(InvalidArgument, match="damping_m"):
         DLSController(robot, damping_m=-1.0)

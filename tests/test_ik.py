@@ -1,0 +1,61 @@
+"""Closed-form IK of joints 1-3 against Pinocchio's forward kinematics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import oscar_kit as ok
+from oscar_kit.errors import InvalidArgument, UnsupportedRobot
+from oscar_kit.ik import ElbowArmIK
+
+
+@pytest.fixture(scope="module")
+def ik() -> ElbowArmIK:
+    return ElbowArmIK(ok.Oscar6())
+
+
+def test_dimensions_match_spec(ik: ElbowArmIK) -> None:
+    # SPEC §2: shoulder 0.60 m up, upper arm 0.50 m, elbow to hand 0.50 + 0.04 + 0.08 + 0.12 m.
+    assert ik.shoulder_height_m == pytest.approx(0.60, abs=1e-12)
+    assert ik.upper_arm_m == pytest.approx(0.50, abs=1e-12)
+    assert ik.forearm_m == pytest.approx(0.74, abs=1e-12)
+
+
+def test_every_solution_reaches_the_target_and_the_source_is_found(robot, rng) -> None:
+    ik = ElbowArmIK(robot)
+    counts = set()
+    for q in rng.uniform(robot.lower[:3], robot.upper[:3], size=(300, 3)):
+        target = robot.hand_position(robot.full_q(q))
+        sols = ik.solutions(target)
+        counts.add(len(sols))
+        assert 1 <= len(sols) <= 4
+        for s in sols:
+            np.testing.assert_allclose(robot.hand_position(robot.full_q(s)), target, atol=1e-9)
+            assert np.all(s >= robot.lower[:3]) and np.all(s <= robot.upper[:3])
+        # The configuration the target came from is one of the solutions.
+        assert np.min(np.max(np.abs(sols - q), axis=1)) < 1e-7
+        nearest = ik.nearest(target, q)
+        assert nearest is not None and np.max(np.abs(nearest - q)) < 1e-7
+    assert {2, 4} <= counts  # the base turned half a turn is within ±170° for part of the space
+
+
+def test_out_of_reach_and_bad_targets(ik: ElbowArmIK) -> None:
+    assert ik.solutions([3.0, 0.0, 0.6]).shape == (0, 3)  # beyond L1 + L2
+    assert ik.solutions([0.0, 0.0, 0.6]).shape == (0, 3)  # at the shoulder: inside the hole
+    assert ik.nearest([3.0, 0.0, 0.6], [0.0, 0.0, 0.0]) is None
+    with pytest.raises(InvalidArgument, match=r"shape \(3,\)"):
+        ik.solutions([0.1, 0.2])
+    with pytest.raises(InvalidArgument, match="finite"):
+        ik.solutions([0.1, np.nan, 0.2])
+
+
+def test_another_layout_is_refused(tmp_path) -> None:
+    # An elbow offset sideways breaks the planar closed form: refused, not solved wrongly.
+    text = ok.default_urdf_path().read_text()
+    marker = '<child link="link3"/>\n    <origin xyz="0 0 0.5"'
+    assert marker in text
+    path = tmp_path / "offset.urdf"
+    path.write_text(text.replace(marker, marker.replace('xyz="0 0 0.5"', 'xyz="0 0.1 0.5"')))
+    with pytest.raises(UnsupportedRobot, match="closed form misses"):
+        ElbowArmIK(ok.Oscar6(path))

@@ -192,7 +192,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("evaluate", help="run the SPEC §5 test protocol on a controller")
     which = ev.add_mutually_exclusive_group(required=True)
     which.add_argument("--controller", metavar="PATH", help="a saved ControllerNetwork (.npz)")
-    which.add_argument("--baseline", metavar="NAME", help="a baseline controller: dls, joint-path or camera-linear")
+    which.add_argument(
+        "--baseline", metavar="NAME", help="a baseline controller: dls, joint-path or camera-linear"
+    )
     ev.add_argument("--mode", default="hand", help="collision mode: hand (paper) or full_arm")
     ev.add_argument("--seed", type=int, default=0, help="seed of the start configurations")
     ev.add_argument("--json", action="store_true", help="print the report as one JSON object")

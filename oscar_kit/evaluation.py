@@ -24,7 +24,7 @@ from oscar_kit.errors import InvalidPlacement, InvalidTarget
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import N_PAPER_PLACEMENTS, Scene, paper_scene
 from oscar_kit.targets import paper_targets
-from oscar_kit.task import MAX_MOVES, OUTCOMES, Episode, ReachTask
+from oscar_kit.task import MAX_MOVES, OUTCOMES, Episode, ReachTask, sample_starts_by_task
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -129,14 +129,20 @@ def protocol_trials(
     ks = _placements(placements)
     scene_list = [paper_scene(k) for k in ks] if scenes is None else list(scenes)
     samplers = [ReachTask(robot, s, mode="full_arm") for s in scene_list]
-    trials, skipped = [], 0
+    keys, tasks, rngs, skipped = [], [], [], 0
     for i, target in enumerate(test):
         for k, task in zip(ks, samplers, strict=True):
             if not task.valid_target(target):
                 skipped += 1
                 continue
-            rng = np.random.default_rng([seed, i, k])
-            trials.append(Trial(i, k, target.copy(), task.sample_start(rng)))
+            keys.append((i, k))
+            tasks.append(task)
+            rngs.append(np.random.default_rng([seed, i, k]))
+    starts = sample_starts_by_task(tasks, rngs)
+    trials = [
+        Trial(i, k, test[i].copy(), start.copy())
+        for (i, k), start in zip(keys, starts, strict=True)
+    ]
     return trials, skipped
 
 

@@ -48,7 +48,7 @@ from oscar_kit.sane import HierarchicalSANE, NetworkBatch, SANEParams, SANEState
 from oscar_kit.sane.operators import ranking
 from oscar_kit.scene import N_PAPER_PLACEMENTS, paper_scene
 from oscar_kit.targets import paper_targets
-from oscar_kit.task import MAX_MOVES, OUTCOMES, ReachTask
+from oscar_kit.task import MAX_MOVES, OUTCOMES, ReachTask, sample_starts_by_task
 
 FloatArray = npt.NDArray[np.float64]
 STAGES = ("primary", "secondary")
@@ -264,7 +264,7 @@ def sample_trials(
     robot: Oscar6, targets: FloatArray, rngs: Sequence[np.random.Generator], runner: TrialRunner
 ) -> TrialSet:
     """One trial per generator: a random placement and target valid together, a random start."""
-    placements, starts, chosen = [], [], []
+    placements, tasks, chosen = [], [], []
     for rng in rngs:
         while True:
             k = int(rng.integers(N_PAPER_PLACEMENTS))
@@ -273,9 +273,10 @@ def sample_trials(
             if task.valid_target(target):
                 break
         placements.append(k)
+        tasks.append(task)
         chosen.append(target)
-        starts.append(task.sample_start(rng))
-    return TrialSet(np.array(placements, np.int64), np.array(starts), np.array(chosen))
+    starts = sample_starts_by_task(tasks, rngs)
+    return TrialSet(np.array(placements, np.int64), starts, np.array(chosen).reshape(-1, 3))
 
 
 def training_trials(
@@ -292,7 +293,7 @@ def training_trials(
 def test_trials(robot: Oscar6, seed: int, runner: TrialRunner) -> TrialSet:
     """The run's 50 test trials (one per test target, placement and start fixed per run)."""
     test = paper_targets().test
-    placements, starts = [], []
+    placements, tasks, rngs = [], [], []
     for i, target in enumerate(test):
         rng = np.random.default_rng([seed, _STREAM_TEST, i])
         while True:
@@ -301,8 +302,10 @@ def test_trials(robot: Oscar6, seed: int, runner: TrialRunner) -> TrialSet:
             if task.valid_target(target):
                 break
         placements.append(k)
-        starts.append(task.sample_start(rng))
-    return TrialSet(np.array(placements, np.int64), np.array(starts), test.copy())
+        tasks.append(task)
+        rngs.append(rng)
+    starts = sample_starts_by_task(tasks, rngs)
+    return TrialSet(np.array(placements, np.int64), starts, test.copy())
 
 
 def git_revision() -> str:

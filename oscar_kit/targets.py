@@ -78,6 +78,23 @@ def in_reach_space(hand: FloatArray) -> bool:
     )
 
 
+def maybe_in_reach_space(hands: FloatArray, slack: float = 1e-9) -> npt.NDArray[np.bool_]:
+    """A vectorised screen for :func:`in_reach_space` over hand positions (n, 3) [m].
+
+    Every bound is widened by ``slack`` (metres, and radians for the sector), so no position
+    the exact test accepts is screened out, whatever the rounding of the kinematics that
+    produced ``hands``; survivors still need the exact test.
+    """
+    radius = np.hypot(hands[:, 0], hands[:, 1])
+    azimuth = np.arctan2(hands[:, 1], hands[:, 0])
+    return (
+        (hands[:, 2] > MIN_HEIGHT_M - slack)
+        & (hands[:, 2] <= MAX_HEIGHT_M + slack)
+        & (radius >= MIN_RADIUS_M - slack)
+        & (np.abs(azimuth) <= REACH_JOINT1_RAD + slack)
+    )
+
+
 def generate_targets(
     robot: Oscar6 | None = None,
     n: int = N_TARGETS,
@@ -150,6 +167,7 @@ __all__ = [
     "generate_targets",
     "in_reach_space",
     "load_targets",
+    "maybe_in_reach_space",
     "paper_targets",
     "save_targets",
 ]

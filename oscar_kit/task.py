@@ -21,9 +21,9 @@ through a box.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -39,7 +39,10 @@ from oscar_kit.controller import (
 from oscar_kit.errors import InvalidArgument, InvalidConfiguration
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import Scene
-from oscar_kit.targets import in_reach_space
+from oscar_kit.targets import in_reach_space, maybe_in_reach_space
+
+if TYPE_CHECKING:
+    from oscar_kit.rollout.kinematics import ChainKinematics
 
 FloatArray = npt.NDArray[np.float64]
 Outcome = Literal["stopped", "illegal", "collision", "max_moves"]
@@ -52,6 +55,8 @@ SUBSTEP_M = 0.01
 OBSTACLE_MARGIN_M = 0.07
 #: Largest start angle of joint 1 [rad]: starts lie in the reach space, as the targets.
 START_JOINT1_RAD = math.radians(90.0)
+#: Candidates drawn at a time per generator by :meth:`ReachTask.sample_starts`.
+START_BLOCK = 16
 
 
 @dataclass(frozen=True, eq=False)
@@ -171,6 +176,7 @@ class ReachTask:
         self.controlled = list(robot.controlled)
         self._lever = _max_lever_arms(robot, checker) if self.mode == "full_arm" else None
         self._full: CollisionChecker | None = checker if self.mode == "full_arm" else None
+        self._chain: ChainKinematics | None = None
 
     @property
     def lever_arms_m(self) -> FloatArray | None:
@@ -307,23 +313,76 @@ class ReachTask:
         The start hand lies in the reach space of the targets (:func:`in_reach_space`: height,
         radius and the 180° sector), the configuration is free for the whole arm (no link in an
         obstacle, below the floor or in another link, whatever the task's mode), and the hand
-        keeps the obstacle margin from every obstacle.
+        keeps the obstacle margin from every obstacle. Candidates are drawn one at a time with
+        ``rng.uniform`` over the joint ranges until one passes.
         """
-        idx = self.controlled
-        low = self.robot.lower[idx].copy()
-        high = self.robot.upper[idx].copy()
-        low[0] = max(low[0], -START_JOINT1_RAD)
-        high[0] = min(high[0], START_JOINT1_RAD)
-        full = self._full_checker()
+        low, high = self._start_bounds()
         q = self.robot.neutral()
         for _ in range(max_tries):
-            q[idx] = rng.uniform(low, high)  # finite and in range by construction
-            hand = self.robot.hand_position_trusted(q)
-            if not in_reach_space(hand) or self.scene.obstacle_distance(hand) < OBSTACLE_MARGIN_M:
-                continue
-            if not full.in_collision(q):
+            q[self.controlled] = rng.uniform(low, high)  # finite and in range by construction
+            if self._start_ok(q):
                 return q.copy()
         raise InvalidArgument(f"no legal start found in {max_tries} draws for {self.scene!r}")
+
+    def sample_starts(
+        self, rngs: Sequence[np.random.Generator], max_tries: int = 100_000
+    ) -> FloatArray:
+        """For each generator, the start :meth:`sample_start` would draw from it; shape (n, nq).
+
+        Each generator's candidates are drawn :data:`START_BLOCK` at a time (the same values,
+        in the same order, as one-at-a-time draws) and screened together with batched
+        kinematics (:func:`~oscar_kit.targets.maybe_in_reach_space`, which never drops a
+        candidate the exact test accepts); the first survivor passing :meth:`sample_start`'s
+        exact tests is the start. So the starts equal :meth:`sample_start`'s bit for bit, but
+        every generator is advanced by whole blocks: use fresh generators (as the protocol and
+        the evolution runs do), not ones drawn from again afterwards.
+        """
+        low, high = self._start_bounds()
+        n_ctrl = len(self.controlled)
+        starts = np.zeros((len(rngs), self.robot.nq))
+        pending = list(range(len(rngs)))
+        tries = 0
+        while pending:
+            if tries >= max_tries:
+                raise InvalidArgument(
+                    f"no legal start found in {max_tries} draws for {self.scene!r}"
+                )
+            block = min(START_BLOCK, max_tries - tries)
+            q = np.zeros((len(pending) * block, self.robot.nq))
+            draws = [rngs[i].uniform(low, high, size=(block, n_ctrl)) for i in pending]
+            q[:, self.controlled] = np.concatenate(draws)
+            maybe = maybe_in_reach_space(self._kinematics().hand_position(q))
+            left = []
+            for row, i in enumerate(pending):
+                for j in range(row * block, (row + 1) * block):
+                    if maybe[j] and self._start_ok(q[j]):
+                        starts[i] = q[j]
+                        break
+                else:
+                    left.append(i)
+            pending = left
+            tries += block
+        return starts
+
+    def _start_bounds(self) -> tuple[FloatArray, FloatArray]:
+        low = self.robot.lower[self.controlled].copy()
+        high = self.robot.upper[self.controlled].copy()
+        low[0] = max(low[0], -START_JOINT1_RAD)
+        high[0] = min(high[0], START_JOINT1_RAD)
+        return low, high
+
+    def _start_ok(self, q: FloatArray) -> bool:
+        hand = self.robot.hand_position_trusted(q)
+        if not in_reach_space(hand) or self.scene.obstacle_distance(hand) < OBSTACLE_MARGIN_M:
+            return False
+        return not self._full_checker().in_collision(q)
+
+    def _kinematics(self) -> ChainKinematics:
+        if self._chain is None:
+            from oscar_kit.rollout.kinematics import ChainKinematics  # the package imports this one
+
+            self._chain = ChainKinematics(self.robot)
+        return self._chain
 
     def _full_checker(self) -> CollisionChecker:
         if self._full is None:
@@ -331,13 +390,36 @@ class ReachTask:
         return self._full
 
 
+def sample_starts_by_task(
+    tasks: Sequence[ReachTask], rngs: Sequence[np.random.Generator]
+) -> FloatArray:
+    """Start ``i`` drawn by ``tasks[i]`` from ``rngs[i]``, batched per task; shape (n, nq).
+
+    Equal to ``[t.sample_start(r) for t, r in zip(tasks, rngs)]`` bit for bit (see
+    :meth:`ReachTask.sample_starts`, which also says how the generators are advanced).
+    """
+    if len(tasks) != len(rngs):
+        raise InvalidArgument(f"one generator per task expected, got {len(rngs)} for {len(tasks)}")
+    if not tasks:
+        return np.zeros((0, 0))
+    starts = np.zeros((len(tasks), tasks[0].robot.nq))
+    groups: dict[int, list[int]] = {}
+    for i, task in enumerate(tasks):
+        groups.setdefault(id(task), []).append(i)
+    for rows in groups.values():
+        starts[rows] = tasks[rows[0]].sample_starts([rngs[i] for i in rows])
+    return starts
+
+
 __all__ = [
     "MAX_MOVES",
     "OBSTACLE_MARGIN_M",
     "OUTCOMES",
+    "START_BLOCK",
     "START_JOINT1_RAD",
     "SUBSTEP_M",
     "Episode",
     "Outcome",
     "ReachTask",
+    "sample_starts_by_task",
 ]

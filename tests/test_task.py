@@ -186,3 +186,43 @@ def test_observation_offset_is_in_the_camera_frame(robot, free_task) -> None:
     # Arm straight up: the camera frame is aligned with the world.
     up = free_task.observe(robot.neutral(), np.array([0.0, 0.03, 1.80]), 0)
     np.testing.assert_allclose(up.offset_cm, [0.0, 3.0, -4.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["hand", "full_arm"])
+def test_batched_starts_equal_one_at_a_time_draws(robot, mode: str) -> None:
+    from oscar_kit.task import sample_starts_by_task
+
+    tasks = [ReachTask(robot, ok.paper_scene(k), mode=mode) for k in (0, 6, 11)]
+    picks = [tasks[i % 3] for i in range(120)]
+    one = np.array([t.sample_start(np.random.default_rng([4, i])) for i, t in enumerate(picks)])
+    batched = sample_starts_by_task(picks, [np.random.default_rng([4, i]) for i in range(120)])
+    np.testing.assert_array_equal(batched, one)
+    np.testing.assert_array_equal(
+        tasks[1].sample_starts([np.random.default_rng([4, i]) for i in range(5)]),
+        [tasks[1].sample_start(np.random.default_rng([4, i])) for i in range(5)],
+    )
+    with pytest.raises(InvalidArgument, match="one generator per task"):
+        sample_starts_by_task(picks, [])
+
+
+def test_reach_space_screen_keeps_every_exact_pass(rng) -> None:
+    from oscar_kit.targets import maybe_in_reach_space
+
+    # Points on and around every bound of the reach space.
+    hands = rng.uniform([-1.2, -1.2, 0.0], [1.2, 1.2, 1.1], size=(20000, 3))
+    hands[:2000, 2] = 0.06 + rng.choice([-1e-12, 0.0, 1e-12], size=2000)
+    hands[2000:4000, 2] = 1.0 + rng.choice([-1e-12, 0.0, 1e-12], size=2000)
+    exact = np.array([in_reach_space(h) for h in hands])
+    screen = maybe_in_reach_space(hands)
+    assert np.all(screen[exact]) and exact.sum() > 1000
+    bulk = np.arange(len(hands)) >= 4000
+    assert not np.any(screen[bulk & ~exact])  # away from the bounds it decides exactly
+
+
+def test_no_start_found_raises(robot) -> None:
+    # A box filling the whole reach space: no start keeps the margin.
+    task = ReachTask(robot, ok.Scene([ok.box([0.0, 0.0, 1.0], [4.0, 4.0, 2.0])]))
+    with pytest.raises(InvalidArgument, match="no legal start found in 20 draws"):
+        task.sample_starts([np.random.default_rng(0)], max_tries=20)
+    with pytest.raises(InvalidArgument, match="no legal start found in 20 draws"):
+        task.sample_start(np.random.default_rng(0), max_tries=20)

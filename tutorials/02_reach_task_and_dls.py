@@ -9,7 +9,7 @@
 import numpy as np
 
 import oscar_kit as ok
-from baselines import DLSController
+from baselines import CameraLinearController, DLSController, JointPathController
 
 robot = ok.Oscar6()
 targets = ok.paper_targets()
@@ -58,3 +58,19 @@ placements = [0, 2, 4] if ok.tutorial_budget() == "small" else None
 report = ok.evaluate(DLSController(robot), mode="hand", seed=0, robot=robot, placements=placements)
 for label, value in report.table():
     print(f"{label:24s} {value}")
+
+# %% [markdown]
+# ## Two yardsticks
+# `JointPathController` knows the joint angles and solves the IK in closed form: it moves every
+# joint at the full 5° toward the nearest solution, the fewest moves any controller can take,
+# and is blind to the box. `CameraLinearController` reads only what a network reads of the
+# target (the capped camera-frame offset) and maps it to joint steps with one fixed matrix.
+# Together they bracket what the evolved networks should reach (`docs/evolution_findings.md`).
+
+# %%
+for controller in (JointPathController(robot), CameraLinearController(robot)):
+    r = ok.evaluate(controller, mode="hand", seed=0, robot=robot, placements=placements)
+    print(
+        f"{r.controller:14s} within 10 cm {r.pct_within_10cm:5.1f}%  "
+        f"collisions {r.pct_collision:4.1f}%  illegal {r.pct_illegal:4.1f}%"
+    )

@@ -1,6 +1,7 @@
 """The main job (``make demo`` / ``oscar-kit demo``): shipped controllers against the DLS
-baseline on the test protocol, a comparison table, a figure, and a saved meshcat page of a trial
-where the DLS baseline collides and the evolved controller does not."""
+baseline (and, in hand mode, the joint-path and camera-linear yardsticks) on the test protocol,
+a comparison table, a figure, and a saved meshcat page of a trial where the DLS baseline
+collides and the evolved controller does not."""
 
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ def _row(name: str, report: Report) -> dict[str, Any]:
 
 def run_demo(out_dir: str | Path = "demo_output", *, progress: bool = True) -> dict[str, Any]:
     """Evaluate, tabulate, plot and save a page; returns what was written."""
-    from baselines import DLSController
+    from baselines import CameraLinearController, DLSController, JointPathController
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -43,6 +44,10 @@ def run_demo(out_dir: str | Path = "demo_output", *, progress: bool = True) -> d
     reports: dict[tuple[str, str], Report] = {}
     for mode in MODES:
         controllers: dict[str, Any] = {"dls": DLSController(robot)}
+        if mode == "hand":
+            # The two yardsticks that bracket the evolved networks (docs/evolution_findings.md).
+            controllers["joint-path (yardstick)"] = JointPathController(robot)
+            controllers["camera-linear (yardstick)"] = CameraLinearController(robot)
         if f"primary_{mode}" in shipped:
             controllers["evolved primary"] = load_pretrained("primary", mode)
         if f"primary_{mode}" in shipped and f"secondary_{mode}" in shipped:
@@ -119,7 +124,7 @@ def _figure(rows: list[dict[str, Any]], path: Path) -> Path:
     axes[1].set_ylabel("test trials within 10 cm [%]")
     for ax in axes:
         ax.set_xticks(x, labels, fontsize=6, rotation=30, ha="right")
-    fig.suptitle("DLS baseline vs shipped evolved controllers", fontsize=10)
+    fig.suptitle("Baselines vs shipped evolved controllers", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -307,8 +307,8 @@ def report_markdown(results: dict[str, Any]) -> str:
         if within < 98.0:
             missed.append(
                 f"- {mode}: primary networks reach {within:.1f}% within 10 cm (paper 98%). "
-                "The task allows it (in hand mode a joint-space reference controller reaches 97% of the "
-                "targets in 40 moves with the boxes removed); a fixed linear map of the "
+                "The task allows it (in hand mode a joint-space reference controller reaches "
+                "97% of the targets in 40 moves with the boxes removed); a fixed linear map of the "
                 "network's own offset inputs reaches far more than the evolved networks, and "
                 "the elbow limit, which the networks cannot sense, ends many trials. See "
                 "`docs/evolution_findings.md`."

@@ -82,3 +82,14 @@ def test_camera_linear_inverts_the_nominal_camera_jacobian(robot) -> None:
 def test_bad_parameters(robot, factory, message: str) -> None:
     with pytest.raises(InvalidArgument, match=message):
         factory(robot)
+
+
+def test_yardstick_protocol_numbers(robot) -> None:
+    """Golden values of both yardsticks on the hand-mode protocol (docs/evolution_findings.md)."""
+    path = ok.evaluate(JointPathController(robot), mode="hand", seed=0, robot=robot)
+    assert path.n_trials == 587
+    assert path.pct_within_10cm == pytest.approx(90.80, abs=0.01)
+    assert path.pct_collision == pytest.approx(6.13, abs=0.01)
+    linear = ok.evaluate(CameraLinearController(robot), mode="hand", seed=0, robot=robot)
+    assert linear.pct_within_10cm == pytest.approx(67.46, abs=0.01)
+    assert linear.pct_illegal == pytest.approx(24.02, abs=0.01)

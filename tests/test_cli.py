@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -24,8 +25,6 @@ def test_console_script_runs() -> None:
 
 
 def test_evaluate_json_is_one_object_on_stdout() -> None:
-    import json
-
     result = subprocess.run(
         [
             sys.executable,
@@ -87,11 +86,15 @@ def test_demo_main_job(tmp_path) -> None:
     page = tmp_path / "dls_vs_evolved.html"
     assert page.is_file() and page.stat().st_size > 500_000
     assert "meshcat page" in result.stdout
+    rows = {
+        (r["controller"], r["mode"]): r
+        for r in json.loads((tmp_path / "demo_results.json").read_text())["table"]
+    }
+    assert rows[("joint-path (yardstick)", "hand")]["pct_within_10cm"] > 85.0
+    assert rows[("camera-linear (yardstick)", "hand")]["pct_within_10cm"] > 60.0
 
 
 def test_bench_json_is_one_object() -> None:
-    import json
-
     result = subprocess.run(
         [
             sys.executable,

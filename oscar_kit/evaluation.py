@@ -146,6 +146,20 @@ def protocol_trials(
     return trials, skipped
 
 
+#: How many of the training targets (the first ones) the validation protocol uses.
+N_VALIDATION_TARGETS = 100
+
+
+def validation_targets() -> FloatArray:
+    """Targets of the validation protocol [m]: the first 100 training targets.
+
+    The protocol's rules on these targets (every placement where valid, seeded starts) rank
+    runs and networks without looking at the test set, e.g. to choose which run's networks to
+    ship (:mod:`oscar_kit.reproduce`).
+    """
+    return paper_targets().train[:N_VALIDATION_TARGETS].copy()
+
+
 def summarize_arrays(
     *,
     final_distance_cm: npt.ArrayLike,
@@ -289,6 +303,7 @@ def evaluate(
 
 
 __all__ = [
+    "N_VALIDATION_TARGETS",
     "PlacementStats",
     "Report",
     "Trial",
@@ -296,4 +311,5 @@ __all__ = [
     "protocol_trials",
     "summarize",
     "summarize_arrays",
+    "validation_targets",
 ]

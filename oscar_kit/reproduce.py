@@ -5,7 +5,10 @@ seed each); ``n_runs`` secondary evolutions, run *i* on the best primary of run 
 network evaluated on the full SPEC §5 protocol. Results go to ``out_dir``:
 
 * ``results.json``: every number below, the histories and the settings;
-* ``report.md``: our numbers beside the paper's (the SPEC §8 table), with what is missed;
+* ``report.md``: our numbers beside the paper's (the SPEC §8 table), with what is missed, and
+  which run's networks to ship: the primary with the most trials within 10 cm (then the lowest
+  mean distance) on the *validation* protocol, the same rules on the first 100 training targets
+  (:func:`~oscar_kit.evaluation.validation_targets`), never on the test set;
 * ``fig5_primary.png`` (best-so-far mean test distance per generation, mean ± std over runs),
   ``fig6_secondary.png``, ``fig7_within_10cm.png`` and ``collisions.png`` (DLS vs evolved).
 
@@ -25,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from oscar_kit.collision import Mode, check_mode
-from oscar_kit.evaluation import Report, evaluate
+from oscar_kit.errors import InvalidArgument
+from oscar_kit.evaluation import Report, evaluate, validation_targets
 from oscar_kit.evolution import CHECKPOINT, EvolutionConfig, EvolutionRun, RunResult, generations_to
 from oscar_kit.robot import Oscar6
 from oscar_kit.sane import SANEParams
@@ -145,6 +149,7 @@ def reproduce(
             secondaries.append(
                 _run(cfg, out / mode / f"secondary_seed{seed}", robot, progress, resume)
             )
+        validation = [_validate(r, mode, robot) for r in primaries]
         prim_reports = [_summary(r.final_report) for r in primaries if r.final_report]
         sec_reports = [_summary(r.final_report) for r in secondaries if r.final_report]
 
@@ -161,6 +166,8 @@ def reproduce(
                 "generations_to_10cm": [generations_to(r.history) for r in primaries],
                 "fig5": _curves(primaries, "best_so_far_mean_distance_cm"),
                 "fig7": _curves(primaries, "best_so_far_pct_within_10cm"),
+                "validation": validation,
+                "selected_seed": select_run(validation),
             },
             "secondary": {
                 "runs": sec_reports,
@@ -174,6 +181,25 @@ def reproduce(
     write_figures(results, out)
     (out / "report.md").write_text(report_markdown(results))
     return results
+
+
+def _validate(result: RunResult, mode: Mode, robot: Oscar6) -> dict[str, Any]:
+    from oscar_kit.rollout.evaluate import evaluate_networks
+
+    report = evaluate_networks(result.best, mode=mode, robot=robot, targets=validation_targets())
+    return _summary(report)
+
+
+def select_run(validation: Sequence[dict[str, Any]]) -> int:
+    """Index of the run to ship: most validation trials within 10 cm, then lowest mean distance.
+
+    Raises:
+        InvalidArgument: No runs.
+    """
+    if not validation:
+        raise InvalidArgument("select_run needs at least one run's validation summary")
+    keys = [(-v["pct_within_10cm"], v["mean_final_distance_cm"]) for v in validation]
+    return min(range(len(keys)), key=keys.__getitem__)
 
 
 def write_figures(results: dict[str, Any], out: Path) -> list[Path]:
@@ -317,9 +343,28 @@ def report_markdown(results: dict[str, Any]) -> str:
         if final > 1.0:
             missed.append(f"- {mode}: secondary mean final distance {final:.2f} cm (paper ≈ 1 cm).")
     lines += missed or ["- nothing: every requirement is met."]
+    lines += ["", "## Networks to ship", ""]
+    for mode, m in results["modes"].items():
+        seed = m["primary"].get("selected_seed")
+        if seed is None:
+            continue
+        v = m["primary"]["validation"][seed]
+        lines.append(
+            f"- {mode}: run {seed} (primary and its secondary): {v['pct_within_10cm']:.1f}% "
+            f"within 10 cm, {v['mean_final_distance_cm']:.1f} cm mean on the validation "
+            f"protocol ({int(v['n_trials'])} trials on the first 100 training targets), the "
+            "best of the runs; chosen without the test set."
+        )
     figures = ("fig5_primary.png", "fig6_secondary.png", "fig7_within_10cm.png", "collisions.png")
     lines += ["", "Figures: " + ", ".join(f"`{f}`" for f in figures) + ".", ""]
     return "\n".join(lines)
 
 
-__all__ = ["PAPER", "Plan", "report_markdown", "reproduce", "write_figures"]
+__all__ = [
+    "PAPER",
+    "Plan",
+    "report_markdown",
+    "reproduce",
+    "select_run",
+    "write_figures",
+]

@@ -6,6 +6,14 @@ import json
 import subprocess
 import sys
 
+import numpy as np
+import pytest
+
+import oscar_kit as ok
+from oscar_kit.errors import InvalidArgument
+from oscar_kit.evaluation import validation_targets
+from oscar_kit.reproduce import select_run
+
 
 def test_quick_reproduction(tmp_path) -> None:
     out = tmp_path / "rep"
@@ -32,3 +40,26 @@ def test_quick_reproduction(tmp_path) -> None:
         assert (out / name).stat().st_size > 10_000
     report = (out / "report.md").read_text()
     assert "| DLS baseline: % collisions | 11% |" in report and "Where we miss the paper" in report
+    # The run to ship is chosen on the validation protocol (training targets), not the test set.
+    validation = hand["primary"]["validation"]
+    assert len(validation) == 2 and validation[0]["n_trials"] > 1000
+    assert hand["primary"]["selected_seed"] == select_run(validation)
+    assert "## Networks to ship" in report and "chosen without the test set" in report
+
+
+def test_select_run_prefers_within_10cm_then_distance() -> None:
+    runs = [
+        {"pct_within_10cm": 20.0, "mean_final_distance_cm": 30.0},
+        {"pct_within_10cm": 25.0, "mean_final_distance_cm": 50.0},
+        {"pct_within_10cm": 25.0, "mean_final_distance_cm": 40.0},
+    ]
+    assert select_run(runs) == 2
+    with pytest.raises(InvalidArgument, match="at least one run"):
+        select_run([])
+
+
+def test_validation_targets_are_training_targets() -> None:
+    targets = validation_targets()
+    np.testing.assert_array_equal(targets, ok.paper_targets().train[:100])
+    test = ok.paper_targets().test
+    assert not np.any(np.all(np.isclose(targets[:, None, :], test[None, :, :]), axis=2))

@@ -16,6 +16,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import numpy.typing as npt
 
 from oscar_kit.collision import Mode, check_mode
 from oscar_kit.evaluation import Report, protocol_trials, summarize_arrays
@@ -36,13 +37,19 @@ def evaluate_networks(
     robot: Oscar6 | None = None,
     backend: RolloutBackend | None = None,
     max_moves: int = MAX_MOVES,
+    targets: npt.ArrayLike | None = None,
 ) -> Report:
-    """The test protocol for a network (or a primary then a secondary) on ``backend``."""
+    """The test protocol for a network (or a primary then a secondary) on ``backend``.
+
+    ``targets`` [m], shape (n, 3), replaces the 50 test targets (as in
+    :func:`~oscar_kit.evaluation.protocol_trials`), e.g. for a validation protocol on training
+    targets.
+    """
     mode = check_mode(mode)
     started = time.perf_counter()
     robot = Oscar6() if robot is None else robot
     backend = BatchedBackend(robot) if backend is None else backend
-    trials, skipped = protocol_trials(robot, seed)
+    trials, skipped = protocol_trials(robot, seed, targets)
     batch = TrialBatch.from_trials(trials)
     if secondary is None:
         result = backend.run(

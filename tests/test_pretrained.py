@@ -1,8 +1,9 @@
 """Shipped controllers: provenance, and their measured numbers on the full protocol.
 
-These are the best networks evolved so far; they do **not** reach SPEC §8 (see
-docs/evolution_findings.md). The assertions pin what they measure so a change that alters
-them is noticed.
+These are the networks of the reproduction run chosen on the validation protocol (training
+targets; ``oscar_kit.reproduce.select_run``): seed 2 in hand mode, seed 9 in full-arm mode. They
+do **not** reach SPEC §8 (see docs/evolution_findings.md). The assertions pin what they measure
+so a change that alters them is noticed.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import pytest
 import oscar_kit as ok
 from oscar_kit.errors import FileFormatError, UnknownName
 from oscar_kit.pretrained import pretrained_two_stage
+
+SHIPPED_SEED = {"hand": 2, "full_arm": 9}
 
 
 def test_shipped_controllers_and_provenance() -> None:
@@ -26,8 +29,12 @@ def test_shipped_controllers_and_provenance() -> None:
             net = ok.load_pretrained(stage, mode=mode)
             assert net.stage == stage
             meta = net.metadata
-            assert meta["mode"] == mode and meta["seed"] == 2
-            assert meta["provenance"]["command"].startswith(".venv/bin/oscar-kit evolve")
+            assert meta["mode"] == mode and meta["seed"] == SHIPPED_SEED[mode]
+            command = meta["provenance"]["command"]
+            assert command.startswith(
+                (".venv/bin/oscar-kit evolve", ".venv/bin/oscar-kit reproduce")
+            )
+            assert f"--seed {meta['seed']}" in command or "reproduce --full" in command
             assert len(meta["provenance"]["git"]) == 40 and meta["provenance"]["oscar_kit_version"]
 
 
@@ -66,7 +73,8 @@ def test_two_stage_hand_on_the_full_protocol(robot) -> None:
 
 def test_full_arm_controllers_on_the_full_protocol(robot) -> None:
     primary = ok.evaluate(ok.load_pretrained("primary", "full_arm"), mode="full_arm", robot=robot)
-    assert primary.pct_within_10cm == pytest.approx(11.414, abs=1e-3)
-    assert primary.pct_collision == pytest.approx(25.894, abs=1e-3)
+    assert primary.pct_within_10cm == pytest.approx(21.806, abs=1e-3)
+    assert primary.pct_collision == pytest.approx(26.235, abs=1e-3)
     both = ok.evaluate(pretrained_two_stage("full_arm"), mode="full_arm", robot=robot, max_moves=80)
-    assert both.pct_within_10cm == pytest.approx(20.273, abs=1e-3)
+    assert both.pct_within_10cm == pytest.approx(38.501, abs=1e-3)
+    assert both.mean_final_distance_cm == pytest.approx(39.078, abs=1e-3)

@@ -102,11 +102,19 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     from oscar_kit.collision import check_mode
     from oscar_kit.evaluation import evaluate
+    from oscar_kit.task import check_joint_limits
 
     mode = check_mode(args.mode)
     robot = Oscar6()
     controller = _load_controller(args, robot)
-    report = evaluate(controller, mode=mode, seed=args.seed, robot=robot, progress=not args.json)
+    report = evaluate(
+        controller,
+        mode=mode,
+        seed=args.seed,
+        robot=robot,
+        progress=not args.json,
+        joint_limits=check_joint_limits(args.joint_limits),
+    )
     if args.json:
         print(json.dumps(report.to_dict()))
     else:
@@ -119,6 +127,7 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
 
     from oscar_kit.collision import check_mode
     from oscar_kit.evolution import EvolutionConfig, EvolutionRun, generations_to
+    from oscar_kit.task import check_joint_limits
 
     config = EvolutionConfig(
         stage=args.stage,
@@ -129,6 +138,7 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
         primary_path=args.primary,
         workers=args.workers,
         ray_address=args.ray_address,
+        joint_limits=check_joint_limits(args.joint_limits),
     )
     run = EvolutionRun(config, args.out, progress=not args.json)
     result = run.run(resume=args.resume)
@@ -176,6 +186,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+JOINT_LIMITS_HELP = (
+    "end: a move past a joint limit ends the trial (SPEC §3, default); "
+    "saturate: joints stop at their limits (a diagnostic rule)"
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``oscar-kit``."""
     parser = argparse.ArgumentParser(
@@ -197,6 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument("--mode", default="hand", help="collision mode: hand (paper) or full_arm")
     ev.add_argument("--seed", type=int, default=0, help="seed of the start configurations")
+    ev.add_argument("--joint-limits", default="end", metavar="RULE", help=JOINT_LIMITS_HELP)
     ev.add_argument("--json", action="store_true", help="print the report as one JSON object")
     ev.set_defaults(func=_cmd_evaluate)
 
@@ -219,6 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ADDR",
         help="run rollouts on Ray: local (start one on 127.0.0.1), auto, or HOST:PORT",
     )
+    evo.add_argument("--joint-limits", default="end", metavar="RULE", help=JOINT_LIMITS_HELP)
     evo.add_argument("--json", action="store_true", help="print a JSON summary only")
     evo.set_defaults(func=_cmd_evolve)
 

@@ -164,8 +164,7 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
         if decoded.stop:
             outcome = "stopped"
         else:
-            q_next = self._q.copy()
-            q_next[task.controlled] += dq
+            q_next = task.apply(self._q, dq)
             refused, _, _ = task.check_move(self._q, q_next)
             if refused is not None:
                 outcome = refused

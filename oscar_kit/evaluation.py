@@ -24,7 +24,14 @@ from oscar_kit.errors import InvalidPlacement, InvalidTarget
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import N_PAPER_PLACEMENTS, Scene, paper_scene
 from oscar_kit.targets import paper_targets
-from oscar_kit.task import MAX_MOVES, OUTCOMES, Episode, ReachTask, sample_starts_by_task
+from oscar_kit.task import (
+    MAX_MOVES,
+    OUTCOMES,
+    Episode,
+    JointLimitRule,
+    ReachTask,
+    sample_starts_by_task,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -257,6 +264,7 @@ def evaluate(
     step_limit_deg: float | None = None,
     keep_episodes: bool = False,
     progress: bool = False,
+    joint_limits: JointLimitRule = "end",
 ) -> Report:
     """Run the SPEC §5 test protocol for ``controller``.
 
@@ -273,6 +281,8 @@ def evaluate(
             else 5.
         keep_episodes: Keep every :class:`Episode` on the report.
         progress: Show a progress bar (stderr).
+        joint_limits: The task's joint-limit rule: ``"end"`` (SPEC §3) or ``"saturate"``
+            (diagnostic; :mod:`oscar_kit.task`).
     """
     mode = check_mode(mode)
     robot = Oscar6() if robot is None else robot
@@ -283,7 +293,10 @@ def evaluate(
     ks = _placements(placements)
     scenes = {k: paper_scene(k) for k in ks}
     trials, skipped = protocol_trials(robot, seed, targets, ks, [scenes[k] for k in ks])
-    tasks = {k: ReachTask(robot, scenes[k], mode, max_moves, limit) for k in ks}
+    tasks = {
+        k: ReachTask(robot, scenes[k], mode, max_moves, limit, joint_limits=joint_limits)
+        for k in ks
+    }
     iterator: Iterable[Trial] = trials
     if progress:
         from tqdm import tqdm

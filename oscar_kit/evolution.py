@@ -48,7 +48,14 @@ from oscar_kit.sane import HierarchicalSANE, NetworkBatch, SANEParams, SANEState
 from oscar_kit.sane.operators import ranking
 from oscar_kit.scene import N_PAPER_PLACEMENTS, paper_scene
 from oscar_kit.targets import paper_targets
-from oscar_kit.task import MAX_MOVES, OUTCOMES, ReachTask, sample_starts_by_task
+from oscar_kit.task import (
+    MAX_MOVES,
+    OUTCOMES,
+    JointLimitRule,
+    ReachTask,
+    check_joint_limits,
+    sample_starts_by_task,
+)
 
 FloatArray = npt.NDArray[np.float64]
 STAGES = ("primary", "secondary")
@@ -90,6 +97,8 @@ class EvolutionConfig:
         ray_address: Run the rollouts on Ray: ``"local"`` starts a local instance (127.0.0.1,
             ``workers`` CPUs), ``"auto"`` or ``"HOST:PORT"`` attach to a running cluster.
             Every back-end gives the same history bit for bit.
+        joint_limits: The task's joint-limit rule: ``"end"`` (SPEC §3, the paper reproduction)
+            or ``"saturate"`` (a diagnostic; :mod:`oscar_kit.task`).
     """
 
     stage: str = "primary"
@@ -103,11 +112,13 @@ class EvolutionConfig:
     final_protocol: bool = True
     workers: int = 1
     ray_address: str | None = None
+    joint_limits: JointLimitRule = "end"
 
     def __post_init__(self) -> None:
         if self.stage not in STAGES:
             raise InvalidArgument(f"stage must be one of {STAGES}, got {self.stage!r}")
         check_mode(self.mode)
+        check_joint_limits(self.joint_limits)
         if self.stage == "secondary" and self.primary_path is None:
             raise InvalidArgument("the secondary stage needs primary_path (a primary network .npz)")
         for name in ("generations", "checkpoint_every", "max_moves", "workers"):
@@ -129,7 +140,7 @@ class EvolutionConfig:
     def same_run(self, other: dict[str, Any]) -> bool:
         """Whether a saved config describes the same run (``generations`` may differ)."""
         mine = self.to_dict()
-        theirs = dict(other)
+        theirs = {"joint_limits": "end", **other}  # saved before the rule existed: SPEC's
         for key in ("generations", "checkpoint_every", "final_protocol", "workers", "ray_address"):
             mine.pop(key, None)
             theirs.pop(key, None)
@@ -181,6 +192,7 @@ class TrialRunner:
         max_moves: Moves per stage.
         primary: The fixed primary network for secondary-stage trials.
         backend: The rollout back-end (in-process batched rollouts if omitted).
+        joint_limits: The task's joint-limit rule (:mod:`oscar_kit.task`).
     """
 
     def __init__(
@@ -190,10 +202,12 @@ class TrialRunner:
         max_moves: int = MAX_MOVES,
         primary: ControllerNetwork | None = None,
         backend: RolloutBackend | None = None,
+        joint_limits: JointLimitRule = "end",
     ) -> None:
         self.robot = robot
         self.mode = mode
         self.max_moves = max_moves
+        self.joint_limits = check_joint_limits(joint_limits)
         self.primary = primary
         self.backend = BatchedBackend(robot) if backend is None else backend
         self._tasks: dict[tuple[int, float], ReachTask] = {}
@@ -230,6 +244,7 @@ class TrialRunner:
                 max_moves=self.max_moves,
                 primary_max_moves=self.max_moves,
                 handover="stopped",
+                joint_limits=self.joint_limits,
             )
             result, moves = both.secondary, both.primary.moves + both.secondary.moves
         else:
@@ -240,6 +255,7 @@ class TrialRunner:
                 mode=self.mode,
                 step_limit_deg=PRIMARY_STEP_DEG,
                 max_moves=self.max_moves,
+                joint_limits=self.joint_limits,
             )
             moves = result.moves
         return Outcomes(
@@ -360,7 +376,12 @@ class EvolutionRun:
                 raise InvalidArgument(f"{config.primary_path!r} is a {self.primary.stage} network")
         self.backend = make_run_backend(config, self.robot)
         self.runner = TrialRunner(
-            self.robot, config.mode, config.max_moves, self.primary, self.backend
+            self.robot,
+            config.mode,
+            config.max_moves,
+            self.primary,
+            self.backend,
+            joint_limits=config.joint_limits,
         )
         self._test = test_trials(self.robot, config.seed, self.runner)
 
@@ -394,6 +415,7 @@ class EvolutionRun:
                 robot=self.robot,
                 backend=self.backend,
                 max_moves=self.config.max_moves,
+                joint_limits=self.config.joint_limits,
             )
         return evaluate_networks(
             net,
@@ -401,6 +423,7 @@ class EvolutionRun:
             robot=self.robot,
             backend=self.backend,
             max_moves=self.config.max_moves,
+            joint_limits=self.config.joint_limits,
         )
 
     def _metadata(self, generation: int, test: dict[str, float]) -> dict[str, Any]:
@@ -411,6 +434,7 @@ class EvolutionRun:
             "stage": self.config.stage,
             "step_limit_deg": self.config.step_limit_deg,
             "mode": self.config.mode,
+            "joint_limits": self.config.joint_limits,
             "seed": self.config.seed,
             "generation": generation,
             "test": test,

@@ -12,6 +12,12 @@ A move that would be illegal or collide is not made: the last legal configuratio
 one. The trial's score is the fraction of the start distance covered,
 ``(d_start - d_final) / d_start``; distances are reported in cm.
 
+Joint limits (``joint_limits``): by SPEC §3 a move past a controlled joint's limit is illegal
+and ends the trial (``"end"``, the default and the paper reproduction's rule). ``"saturate"`` is
+a diagnostic alternative, the usual behaviour of an arm's servo loop: each joint stops at its
+limit and the trial goes on (the floor stays illegal). ``docs/evolution_findings.md`` measures
+what the rule costs controllers that cannot see the joint angles.
+
 Motion between moves: ``"hand"`` mode checks the end configuration of each move (as the
 paper). ``"full_arm"`` mode checks intermediate configurations along the joint-space segment so
 that no point of the arm moves more than 1 cm between two checks, so a link cannot tunnel
@@ -36,7 +42,7 @@ from oscar_kit.controller import (
     Observation,
     validate_action,
 )
-from oscar_kit.errors import InvalidArgument, InvalidConfiguration
+from oscar_kit.errors import InvalidArgument, InvalidConfiguration, check_choice
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import Scene
 from oscar_kit.targets import in_reach_space, maybe_in_reach_space
@@ -46,6 +52,9 @@ if TYPE_CHECKING:
 
 FloatArray = npt.NDArray[np.float64]
 Outcome = Literal["stopped", "illegal", "collision", "max_moves"]
+JointLimitRule = Literal["end", "saturate"]
+#: The joint-limit rules: ``"end"`` (SPEC §3, default) and ``"saturate"`` (diagnostic).
+JOINT_LIMIT_RULES: tuple[JointLimitRule, ...] = ("end", "saturate")
 OUTCOMES: tuple[Outcome, ...] = ("stopped", "illegal", "collision", "max_moves")
 
 MAX_MOVES = 40
@@ -146,6 +155,8 @@ class ReachTask:
         step_limit_deg: Largest step of a controlled joint per move [deg] (5 primary, 1
             secondary).
         checker: A prebuilt checker for ``robot``, ``scene`` and ``mode`` (built if omitted).
+        joint_limits: ``"end"``: a move past a joint limit is illegal (SPEC §3); ``"saturate"``:
+            joints stop at their limits and the trial goes on (diagnostic; module docstring).
     """
 
     def __init__(
@@ -157,10 +168,12 @@ class ReachTask:
         step_limit_deg: float = PRIMARY_STEP_DEG,
         *,
         checker: CollisionChecker | None = None,
+        joint_limits: JointLimitRule = "end",
     ) -> None:
         self.robot = robot
         self.scene = scene
         self.mode: Mode = check_mode(mode)
+        self.joint_limits: JointLimitRule = check_joint_limits(joint_limits)
         if isinstance(max_moves, bool) or not isinstance(max_moves, int) or max_moves < 1:
             raise InvalidArgument(f"max_moves must be a positive integer, got {max_moves!r}")
         if not (math.isfinite(step_limit_deg) and step_limit_deg > 0):
@@ -177,6 +190,8 @@ class ReachTask:
         self._lever = _max_lever_arms(robot, checker) if self.mode == "full_arm" else None
         self._full: CollisionChecker | None = checker if self.mode == "full_arm" else None
         self._chain: ChainKinematics | None = None
+        self._lower = robot.lower[self.controlled].copy()
+        self._upper = robot.upper[self.controlled].copy()
 
     @property
     def lever_arms_m(self) -> FloatArray | None:
@@ -192,6 +207,15 @@ class ReachTask:
         rotation = self.robot.camera_rotation(q)
         sensors = self.checker.sensors.read_cm(hand)
         return Observation(q_ro, hand, target, sensors, move, rotation)
+
+    def apply(self, q: FloatArray, dq: FloatArray) -> FloatArray:
+        """The configuration a move of the controlled joints by ``dq`` [rad] asks for: ``q`` plus
+        ``dq``, with each joint stopped at its limit under the ``"saturate"`` rule."""
+        q_next = q.copy()
+        q_next[self.controlled] += dq
+        if self.joint_limits == "saturate":
+            q_next[self.controlled] = np.clip(q_next[self.controlled], self._lower, self._upper)
+        return q_next
 
     def substeps(self, dq: FloatArray) -> int:
         """Number of checks along a move of the controlled joints by ``dq`` [rad]."""
@@ -263,8 +287,7 @@ class ReachTask:
             if action.stop:
                 outcome = "stopped"
                 break
-            q_next = q.copy()
-            q_next[self.controlled] += action.dq
+            q_next = self.apply(q, action.dq)
             refused, blocked, contacts = self.check_move(q, q_next)
             if refused is not None:
                 outcome = refused
@@ -390,6 +413,12 @@ class ReachTask:
         return self._full
 
 
+def check_joint_limits(rule: object) -> JointLimitRule:
+    """Return ``rule`` if it is in :data:`JOINT_LIMIT_RULES`; else raise :class:`UnknownName`."""
+    check_choice("joint-limit rule", rule, JOINT_LIMIT_RULES)
+    return rule  # type: ignore[return-value]
+
+
 def sample_starts_by_task(
     tasks: Sequence[ReachTask], rngs: Sequence[np.random.Generator]
 ) -> FloatArray:
@@ -412,6 +441,7 @@ def sample_starts_by_task(
 
 
 __all__ = [
+    "JOINT_LIMIT_RULES",
     "MAX_MOVES",
     "OBSTACLE_MARGIN_M",
     "OUTCOMES",
@@ -419,7 +449,9 @@ __all__ = [
     "START_JOINT1_RAD",
     "SUBSTEP_M",
     "Episode",
+    "JointLimitRule",
     "Outcome",
     "ReachTask",
+    "check_joint_limits",
     "sample_starts_by_task",
 ]

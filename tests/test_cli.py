@@ -61,6 +61,14 @@ def test_evaluate_table(capsys) -> None:
         ),
         (["evaluate", "--baseline", "dls", "--mode", "arm"], "valid modes are: 'hand', 'full_arm'"),
         (["evaluate", "--controller", "/no/such.npz"], "network file not found"),
+        (
+            ["evaluate", "--baseline", "dls", "--joint-limits", "clamp"],
+            "unknown joint-limit rule 'clamp'; valid joint-limit rules are: 'end', 'saturate'",
+        ),
+        (
+            ["evolve", "--out", "/tmp/never", "--joint-limits", "soft"],
+            "valid joint-limit rules are: 'end', 'saturate'",
+        ),
     ],
 )
 def test_cli_errors_are_one_line_exit_2(argv, message) -> None:

@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from oscar_kit.errors import InvalidArgument
+from oscar_kit.errors import InvalidArgument, UnknownName
 from oscar_kit.evolution import HISTORY_COLUMNS, EvolutionConfig, EvolutionRun, generations_to
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.sane import SANEParams
@@ -119,3 +119,19 @@ def test_cli_evolve_and_resume(tmp_path) -> None:
     assert json.loads(again.stdout)["best_generation"] == summary["best_generation"]
     bad = subprocess.run([*cmd[:-1], "--stage", "secondary"], capture_output=True, text=True)
     assert bad.returncode == 2 and "primary_path" in bad.stderr
+
+
+def test_joint_limit_rule_is_part_of_the_run(robot, tmp_path) -> None:
+    ending = EvolutionRun(_config(), tmp_path / "end", robot=robot, progress=False).run()
+    saturating = EvolutionRun(
+        _config(joint_limits="saturate"), tmp_path / "sat", robot=robot, progress=False
+    ).run()
+    assert _strip(saturating.history) != _strip(ending.history)
+    assert saturating.best.metadata["joint_limits"] == "saturate"
+    saved = json.loads((tmp_path / "sat" / "config.json").read_text())
+    assert saved["joint_limits"] == "saturate"
+    # A run saved before the rule existed is a run under SPEC's rule.
+    legacy = {k: v for k, v in _config().to_dict().items() if k != "joint_limits"}
+    assert _config().same_run(legacy) and not _config(joint_limits="saturate").same_run(legacy)
+    with pytest.raises(UnknownName, match="valid joint-limit rules are"):
+        _config(joint_limits="clip")

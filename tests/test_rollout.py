@@ -590,3 +590,43 @@ def test_short_axis_reductions(rng: np.random.Generator) -> None:
     assert np.array_equal(arrays.all_rows(b[:, :, 0]), b[:, :, 0].all(axis=1))
     assert arrays.any_rows(np.zeros((0, 3), bool)).shape == (0,)
     assert arrays.some(b) == bool(b.any())
+
+
+# ---------------------------------------------------------------------------- joint-limit rule
+@pytest.mark.parametrize("mode", ok.MODES)
+def test_saturating_limits_batched_equals_serial(
+    robot: ok.Oscar6, trials: TrialBatch, serial: SerialBackend, batched: BatchedBackend, mode: str
+) -> None:
+    """The diagnostic rule: joints stop at their limits; batched and serial agree to the bit."""
+    m = 300 if mode == "hand" else 120
+    w_in, w_out = moving_networks(np.random.default_rng(21), m)
+    sub = trials.take(slice(0, m))
+    kwargs = {"mode": mode, "step_limit_deg": 5.0, "max_moves": 40 if mode == "hand" else 15}
+    ending = batched.run(w_in, w_out, sub, **kwargs)
+    want = serial.run(w_in, w_out, sub, joint_limits="saturate", **kwargs)
+    got = batched.run(w_in, w_out, sub, joint_limits="saturate", **kwargs)
+    assert_identical(got, want)
+    ctrl = list(robot.controlled)
+    at_limit = np.isclose(got.final_q[:, ctrl], robot.lower[ctrl]) | np.isclose(
+        got.final_q[:, ctrl], robot.upper[ctrl]
+    )
+    assert at_limit.any()  # some trials ran into a limit and went on
+    assert np.all(got.final_q[:, ctrl] >= robot.lower[ctrl])
+    assert np.all(got.final_q[:, ctrl] <= robot.upper[ctrl])
+    # Under SPEC's rule the same networks end trials at the limits, so more are illegal.
+    illegal = OUTCOMES.index("illegal")
+    assert np.sum(ending.outcome == illegal) > np.sum(got.outcome == illegal)
+    with pytest.raises(UnknownName, match="valid joint-limit rules are: 'end', 'saturate'"):
+        batched.run(w_in, w_out, sub, joint_limits="clamp", **kwargs)
+
+
+def test_saturating_limits_in_the_task(robot: ok.Oscar6) -> None:
+    task = ok.ReachTask(robot, ok.Scene([], floor=True), joint_limits="saturate")
+    q = robot.full_q([0.0, 0.3, robot.upper[2] - 0.01])
+    moved = task.apply(q, np.radians([2.0, 0.0, 5.0]))
+    assert moved[2] == robot.upper[2] and moved[0] == pytest.approx(np.radians(2.0))
+    ending = ok.ReachTask(robot, ok.Scene([], floor=True))
+    assert ending.apply(q, np.radians([2.0, 0.0, 5.0]))[2] > robot.upper[2]
+    assert ending.check_move(q, ending.apply(q, np.radians([0, 0, 5.0])))[0] == "illegal"
+    with pytest.raises(UnknownName, match="joint-limit rule"):
+        ok.ReachTask(robot, ok.Scene([]), joint_limits="soft")  # type: ignore[arg-type]

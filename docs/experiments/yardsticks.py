@@ -7,14 +7,12 @@ the paper's boxes and with the boxes removed (same starts and targets), and prin
 
 The controllers: the joint-path reference (knows the joint angles and the IK, fewest moves, blind
 to obstacles), the DLS baseline, the camera-linear controller (reads only the network's three
-offset inputs), the same with its steps saturated at the joint limits (so a limit no longer ends
-the trial: a diagnostic of the illegal-move rule, not a legal controller of the task), and the
-shipped evolved primary. See ``docs/evolution_findings.md``.
+offset inputs), the same under the diagnostic ``joint_limits="saturate"`` rule (joints stop at
+their limits instead of ending the trial; :mod:`oscar_kit.task`), and the shipped evolved
+primary. See ``docs/evolution_findings.md``.
 """
 
 from __future__ import annotations
-
-import numpy as np
 
 import oscar_kit as ok
 from baselines import CameraLinearController, DLSController, JointPathController
@@ -22,32 +20,16 @@ from oscar_kit.evaluation import protocol_trials, summarize
 from oscar_kit.task import ReachTask
 
 
-class LimitSaturated:
-    """Diagnostic wrapper: clip a controller's steps so no joint passes its limit."""
-
-    def __init__(self, inner: ok.Controller, robot: ok.Oscar6) -> None:
-        self.inner = inner
-        self.name = f"{getattr(inner, 'name', 'controller')} + limit saturation"
-        self.lower = robot.lower[list(robot.controlled)]
-        self.upper = robot.upper[list(robot.controlled)]
-        self.idx = list(robot.controlled)
-
-    def act(self, observation: ok.Observation) -> ok.Action:
-        action = self.inner.act(observation)
-        if action.stop:
-            return action
-        q = np.asarray(observation.q)[self.idx]
-        return ok.Action(np.clip(action.dq, self.lower - q, self.upper - q))
-
-
-def protocol(controller: ok.Controller, robot: ok.Oscar6, boxes: bool) -> ok.Report:
+def protocol(
+    controller: ok.Controller, robot: ok.Oscar6, boxes: bool, joint_limits: str = "end"
+) -> ok.Report:
     trials, skipped = protocol_trials(robot, seed=0)
     tasks: dict[int, ReachTask] = {}
     episodes = []
     for trial in trials:
         if trial.placement not in tasks:
             scene = ok.paper_scene(trial.placement) if boxes else ok.Scene([], floor=True)
-            tasks[trial.placement] = ReachTask(robot, scene, mode="hand")
+            tasks[trial.placement] = ReachTask(robot, scene, mode="hand", joint_limits=joint_limits)
         episodes.append(tasks[trial.placement].rollout(controller, trial.start_q, trial.target))
     return summarize(
         episodes,
@@ -61,23 +43,24 @@ def protocol(controller: ok.Controller, robot: ok.Oscar6, boxes: bool) -> ok.Rep
 
 def main() -> None:
     robot = ok.Oscar6()
-    controllers: list[ok.Controller] = [
-        JointPathController(robot),
-        DLSController(robot),
-        CameraLinearController(robot),
-        LimitSaturated(CameraLinearController(robot), robot),
-        ok.load_pretrained("primary", mode="hand"),
+    controllers: list[tuple[ok.Controller, str]] = [
+        (JointPathController(robot), "end"),
+        (DLSController(robot), "end"),
+        (CameraLinearController(robot), "end"),
+        (CameraLinearController(robot), "saturate"),
+        (ok.load_pretrained("primary", mode="hand"), "end"),
     ]
     print(
         "| controller | boxes | within 10 cm | mean final distance | collisions | illegal "
         "| 40 moves used |"
     )
     print("|---|---|---|---|---|---|---|")
-    for controller in controllers:
+    for controller, rule in controllers:
         for boxes in (False, True):
-            r = protocol(controller, robot, boxes)
+            r = protocol(controller, robot, boxes, rule)
+            name = r.controller + (", joint limits saturating" if rule == "saturate" else "")
             print(
-                f"| {r.controller} | {'yes' if boxes else 'no'} | {r.pct_within_10cm:.1f}% "
+                f"| {name} | {'yes' if boxes else 'no'} | {r.pct_within_10cm:.1f}% "
                 f"| {r.mean_final_distance_cm:.1f} cm | {r.pct_collision:.1f}% "
                 f"| {r.pct_illegal:.1f}% | {r.pct_max_moves:.1f}% |",
                 flush=True,

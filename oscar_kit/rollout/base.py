@@ -27,7 +27,7 @@ from oscar_kit.controller import N_INPUTS
 from oscar_kit.errors import InvalidArgument
 from oscar_kit.evaluation import Trial
 from oscar_kit.network import N_HIDDEN, N_OUTPUTS
-from oscar_kit.task import MAX_MOVES, OUTCOMES, Outcome
+from oscar_kit.task import MAX_MOVES, OUTCOMES, JointLimitRule, Outcome, check_joint_limits
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -224,14 +224,18 @@ class RunSettings:
         mode: Collision mode.
         step_limit_deg: Largest step of a controlled joint per move [deg].
         max_moves: Largest number of moves per trial.
+        joint_limits: ``"end"`` (SPEC §3) or ``"saturate"`` (see :mod:`oscar_kit.task`).
     """
 
     mode: Mode
     step_limit_deg: float
     max_moves: int = field(default=MAX_MOVES)
+    joint_limits: JointLimitRule = "end"
 
     @classmethod
-    def check(cls, mode: str, step_limit_deg: float, max_moves: int) -> RunSettings:
+    def check(
+        cls, mode: str, step_limit_deg: float, max_moves: int, joint_limits: str = "end"
+    ) -> RunSettings:
         """Validate the settings, raising with what is valid."""
         checked = check_mode(mode)
         if isinstance(max_moves, bool) or not isinstance(max_moves, int | np.integer):
@@ -241,7 +245,7 @@ class RunSettings:
         limit = float(step_limit_deg)
         if not (math.isfinite(limit) and limit > 0.0):
             raise InvalidArgument(f"step_limit_deg must be > 0 [deg], got {step_limit_deg!r}")
-        return cls(checked, limit, int(max_moves))
+        return cls(checked, limit, int(max_moves), check_joint_limits(joint_limits))
 
 
 def check_networks(
@@ -296,6 +300,7 @@ class RolloutBackend(ABC):
         mode: Mode,
         step_limit_deg: float,
         max_moves: int = MAX_MOVES,
+        joint_limits: JointLimitRule = "end",
     ) -> BatchResult:
         """Run network *i* on trial *i* for every trial of ``trials``.
 
@@ -307,6 +312,8 @@ class RolloutBackend(ABC):
             mode: Collision mode, ``"hand"`` or ``"full_arm"``.
             step_limit_deg: Step limit of the stage [deg] (5 primary, 1 secondary).
             max_moves: Moves per trial.
+            joint_limits: ``"end"``: a move past a joint limit is illegal (SPEC §3);
+                ``"saturate"``: joints stop at their limits (diagnostic).
 
         Raises:
             InvalidArgument: Malformed weights, trials or settings.

@@ -44,7 +44,7 @@ from oscar_kit.rollout.kinematics import ChainKinematics
 from oscar_kit.rollout.moves import ALLOWED, MoveChecker
 from oscar_kit.rollout.sensors import BatchSensors
 from oscar_kit.scene import Scene, paper_scenes
-from oscar_kit.task import MAX_MOVES, ReachTask
+from oscar_kit.task import MAX_MOVES, JointLimitRule, ReachTask
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -114,9 +114,10 @@ class BatchedBackend(RolloutBackend):
         mode: Mode,
         step_limit_deg: float,
         max_moves: int = MAX_MOVES,
+        joint_limits: JointLimitRule = "end",
     ) -> BatchResult:
         """Run network *i* on trial *i*, all in lock-step (see base)."""
-        settings = RunSettings.check(mode, step_limit_deg, max_moves)
+        settings = RunSettings.check(mode, step_limit_deg, max_moves, joint_limits)
         n = len(trials)
         wi, wo = check_networks(w_in, w_out, n)
         scene = check_scene_index(trials.placement, len(self.scenes))
@@ -185,6 +186,8 @@ class BatchedBackend(RolloutBackend):
         hand_body = contacts.hand_body()
         step_rad = math.radians(settings.step_limit_deg)
         ctrl = self.controlled
+        saturate = settings.joint_limits == "saturate"
+        lower, upper = self.robot.lower[ctrl], self.robot.upper[ctrl]
         n = len(q0)
         outcome = np.full(n, CODE_MAX_MOVES, dtype=np.int64)
         moves = np.zeros(n, dtype=np.int64)
@@ -217,6 +220,8 @@ class BatchedBackend(RolloutBackend):
             q_from = q[go]
             q_to = q_from.copy()
             q_to[:, ctrl] += dq
+            if saturate:
+                q_to[:, ctrl] = np.clip(q_to[:, ctrl], lower, upper)
             poses_from = poses.take(np.flatnonzero(go)) if full_arm else None
             poses_to = contacts.body_poses(q_to, camera=True)
             code = mover.check(q_from, q_to, poses_from, poses_to, sc[go], pairs)

@@ -25,7 +25,7 @@ from oscar_kit.robot import Oscar6
 from oscar_kit.rollout.base import CODE_MAX_MOVES, CODE_STOPPED, RolloutBackend, TrialBatch
 from oscar_kit.rollout.batched import BatchedBackend
 from oscar_kit.rollout.secondary import run_secondary
-from oscar_kit.task import MAX_MOVES, OUTCOMES
+from oscar_kit.task import MAX_MOVES, OUTCOMES, JointLimitRule
 
 
 def evaluate_networks(
@@ -38,12 +38,13 @@ def evaluate_networks(
     backend: RolloutBackend | None = None,
     max_moves: int = MAX_MOVES,
     targets: npt.ArrayLike | None = None,
+    joint_limits: JointLimitRule = "end",
 ) -> Report:
     """The test protocol for a network (or a primary then a secondary) on ``backend``.
 
     ``targets`` [m], shape (n, 3), replaces the 50 test targets (as in
     :func:`~oscar_kit.evaluation.protocol_trials`), e.g. for a validation protocol on training
-    targets.
+    targets. ``joint_limits`` is the task's joint-limit rule (:mod:`oscar_kit.task`).
     """
     mode = check_mode(mode)
     started = time.perf_counter()
@@ -59,6 +60,7 @@ def evaluate_networks(
             mode=mode,
             step_limit_deg=primary.step_limit_deg,
             max_moves=max_moves,
+            joint_limits=joint_limits,
         )
         codes, moves, score = result.outcome, result.moves, result.score
         distance, name = result.final_distance_cm, primary.name
@@ -73,6 +75,7 @@ def evaluate_networks(
             max_moves=max_moves,
             primary_max_moves=max_moves,
             handover="stopped",
+            joint_limits=joint_limits,
         )
         final = both.secondary
         moves = both.primary.moves + np.where(both.handed_over, final.moves, 0)

@@ -35,7 +35,7 @@ from oscar_kit.robot import Oscar6
 from oscar_kit.rollout.base import BatchResult, RolloutBackend, TrialBatch, check_networks
 from oscar_kit.rollout.batched import BatchedBackend
 from oscar_kit.scene import Scene
-from oscar_kit.task import MAX_MOVES
+from oscar_kit.task import MAX_MOVES, JointLimitRule
 
 
 @dataclass(frozen=True)
@@ -88,11 +88,17 @@ class _SplitBackend(RolloutBackend):
         mode: Mode,
         step_limit_deg: float,
         max_moves: int = MAX_MOVES,
+        joint_limits: JointLimitRule = "end",
     ) -> BatchResult:
         """Network *i* on trial *i* (or one network on all), split over the workers."""
         n = len(trials)
         wi, wo = check_networks(w_in, w_out, n)
-        kwargs = {"mode": mode, "step_limit_deg": step_limit_deg, "max_moves": max_moves}
+        kwargs = {
+            "mode": mode,
+            "step_limit_deg": step_limit_deg,
+            "max_moves": max_moves,
+            "joint_limits": joint_limits,
+        }
         jobs = [
             (wi[rows], wo[rows], trials.take(rows), kwargs) for rows in _chunks(n, self.workers)
         ]

@@ -35,7 +35,7 @@ from oscar_kit.rollout.base import (
     TrialBatch,
     check_networks,
 )
-from oscar_kit.task import MAX_MOVES
+from oscar_kit.task import MAX_MOVES, JointLimitRule
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -77,6 +77,7 @@ def handoff(
     step_limit_deg: float = PRIMARY_STEP_DEG,
     max_moves: int = MAX_MOVES,
     handover: Handover = "stopped",
+    joint_limits: JointLimitRule = "end",
 ) -> tuple[BatchResult, TrialBatch, BoolArray]:
     """Run the primary on every trial.
 
@@ -91,7 +92,13 @@ def handoff(
     check_choice("handover", handover, HANDOVERS)
     w_in, w_out = _matrices(primary)
     result = backend.run(
-        w_in, w_out, trials, mode=mode, step_limit_deg=step_limit_deg, max_moves=max_moves
+        w_in,
+        w_out,
+        trials,
+        mode=mode,
+        step_limit_deg=step_limit_deg,
+        max_moves=max_moves,
+        joint_limits=joint_limits,
     )
     over = (result.outcome == CODE_STOPPED) | (result.outcome == CODE_MAX_MOVES)
     if handover == "always":
@@ -112,6 +119,7 @@ def run_secondary(
     primary_step_limit_deg: float = PRIMARY_STEP_DEG,
     primary_max_moves: int = MAX_MOVES,
     handover: Handover = "stopped",
+    joint_limits: JointLimitRule = "end",
 ) -> SecondaryResult:
     """Run the fixed ``primary`` on each trial, then secondary network *i* from where it ended.
 
@@ -128,6 +136,7 @@ def run_secondary(
         primary_max_moves: Moves of the primary.
         handover: ``"stopped"`` (the secondary runs where the primary stopped or made all its
             moves) or ``"always"`` (also after a refused move); see the module docstring.
+        joint_limits: The joint-limit rule of both stages (:mod:`oscar_kit.task`).
     """
     n = len(trials)
     wi, wo = check_networks(w_in, w_out, n)
@@ -139,6 +148,7 @@ def run_secondary(
         step_limit_deg=primary_step_limit_deg,
         max_moves=primary_max_moves,
         handover=handover,
+        joint_limits=joint_limits,
     )
     rows = np.flatnonzero(over)
     part = backend.run(
@@ -148,6 +158,7 @@ def run_secondary(
         mode=mode,
         step_limit_deg=step_limit_deg,
         max_moves=max_moves,
+        joint_limits=joint_limits,
     )
     # Trials the primary ended: that outcome, no secondary moves, score 0 from where it ended.
     outcome = np.array(first.outcome)

@@ -27,7 +27,7 @@ from oscar_kit.rollout.base import (
 )
 from oscar_kit.rollout.contacts import check_scene_index
 from oscar_kit.scene import Scene, paper_scenes
-from oscar_kit.task import MAX_MOVES, OUTCOMES, ReachTask
+from oscar_kit.task import MAX_MOVES, OUTCOMES, JointLimitRule, ReachTask
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -64,14 +64,26 @@ class SerialBackend(RolloutBackend):
     def __init__(self, robot: Oscar6 | None = None, scenes: Sequence[Scene] | None = None) -> None:
         self.robot = Oscar6() if robot is None else robot
         self.scenes = tuple(paper_scenes() if scenes is None else scenes)
-        self._tasks: dict[tuple[int, Mode, float, int], ReachTask] = {}
+        self._tasks: dict[tuple[int, Mode, float, int, JointLimitRule], ReachTask] = {}
 
-    def task(self, placement: int, mode: Mode, step_limit_deg: float, max_moves: int) -> ReachTask:
+    def task(
+        self,
+        placement: int,
+        mode: Mode,
+        step_limit_deg: float,
+        max_moves: int,
+        joint_limits: JointLimitRule = "end",
+    ) -> ReachTask:
         """The (cached) task of one scene and settings."""
-        key = (placement, mode, step_limit_deg, max_moves)
+        key = (placement, mode, step_limit_deg, max_moves, joint_limits)
         if key not in self._tasks:
             self._tasks[key] = ReachTask(
-                self.robot, self.scenes[placement], mode, max_moves, step_limit_deg
+                self.robot,
+                self.scenes[placement],
+                mode,
+                max_moves,
+                step_limit_deg,
+                joint_limits=joint_limits,
             )
         return self._tasks[key]
 
@@ -84,9 +96,10 @@ class SerialBackend(RolloutBackend):
         mode: Mode,
         step_limit_deg: float,
         max_moves: int = MAX_MOVES,
+        joint_limits: JointLimitRule = "end",
     ) -> BatchResult:
         """Run network *i* on trial *i*, one :meth:`ReachTask.rollout` each (see base)."""
-        settings = RunSettings.check(mode, step_limit_deg, max_moves)
+        settings = RunSettings.check(mode, step_limit_deg, max_moves, joint_limits)
         n = len(trials)
         wi, wo = check_networks(w_in, w_out, n)
         placement = check_scene_index(trials.placement, len(self.scenes))
@@ -99,7 +112,11 @@ class SerialBackend(RolloutBackend):
         final_q = np.zeros((n, self.robot.nq))
         for i in range(n):
             task = self.task(
-                int(placement[i]), settings.mode, settings.step_limit_deg, settings.max_moves
+                int(placement[i]),
+                settings.mode,
+                settings.step_limit_deg,
+                settings.max_moves,
+                settings.joint_limits,
             )
             controller: ControllerNetwork | MatrixController
             if stage is not None:

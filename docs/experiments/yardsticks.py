@@ -3,7 +3,7 @@
 Runs the SPEC §5 test protocol (seed 0, hand mode, 587 trials) for each controller twice: with
 the paper's boxes and with the boxes removed (same starts and targets), and prints one table.
 
-    python docs/experiments/yardsticks.py            # about 2 minutes on one core
+    python docs/experiments/yardsticks.py            # about 15 s on one core
 
 The controllers: the joint-path reference (knows the joint angles and the IK, fewest moves, blind
 to obstacles), the DLS baseline, the camera-linear controller (reads only the network's three

@@ -65,6 +65,32 @@ class Plan:
         return cls(2, 4, 2, SANEParams(n_neurons=160, n_blueprints=20), ("hand", "full_arm"))
 
 
+class _Overall:
+    """The reproduction's overall progress bar (stderr), one step per baseline or run."""
+
+    def __init__(self, total: int, show: bool) -> None:
+        self._bar = None
+        self._started = False
+        if show:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, desc="reproduce", unit="step", position=0)
+
+    def step(self, what: str) -> None:
+        if self._bar is None:
+            return
+        if self._started:
+            self._bar.update(1)
+        self._started = True
+        self._bar.set_postfix_str(what)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            if self._started:
+                self._bar.update(1)
+            self._bar.close()
+
+
 def _run(
     config: EvolutionConfig, out: Path, robot: Oscar6, progress: bool, resume: bool
 ) -> RunResult:
@@ -122,8 +148,10 @@ def reproduce(
         "paper": PAPER,
         "modes": {},
     }
+    overall = _Overall(len(plan.modes) * (1 + 2 * plan.n_runs), progress)
     for mode in plan.modes:
         check_mode(mode)
+        overall.step(f"{mode}: DLS baseline")
         dls = evaluate(DLSController(robot), mode=mode, seed=0, robot=robot, progress=progress)
         primaries, secondaries = [], []
         for seed in range(plan.n_runs):
@@ -135,6 +163,7 @@ def reproduce(
                 params=plan.params,
                 workers=workers,
             )
+            overall.step(f"{mode}: primary run {seed + 1}/{plan.n_runs}")
             primaries.append(_run(cfg, out / mode / f"primary_seed{seed}", robot, progress, resume))
         for seed, primary in enumerate(primaries):
             cfg = EvolutionConfig(
@@ -146,6 +175,7 @@ def reproduce(
                 primary_path=str(primary.out_dir / "best.npz"),
                 workers=workers,
             )
+            overall.step(f"{mode}: secondary run {seed + 1}/{plan.n_runs}")
             secondaries.append(
                 _run(cfg, out / mode / f"secondary_seed{seed}", robot, progress, resume)
             )
@@ -176,6 +206,7 @@ def reproduce(
                 "fig6": _curves(secondaries, "best_so_far_mean_distance_cm"),
             },
         }
+    overall.close()
     results["wall_time_s"] = time.perf_counter() - started
     (out / "results.json").write_text(json.dumps(results, indent=1))
     write_figures(results, out)

@@ -857,11 +857,26 @@ def _chromium() -> str | None:
 
 
 def _screenshot(
-    chromium: str, page: Path, out: Path, budget_ms: int, size=(800, 600)
+    chromium: str, page: Path, out: Path, budget_ms: int, size=(800, 600), attempts: int = 3
 ) -> np.ndarray:
-    """Screenshot ``page`` after ``budget_ms`` of virtual time; the browser is stopped by pid."""
+    """Screenshot ``page`` after ``budget_ms`` of virtual time; the browser is stopped by pid.
+
+    Headless Chromium now and then hangs before writing the screenshot on a loaded machine
+    (seen once in CI); a hung browser is killed with its process group and started again.
+    """
     from PIL import Image
 
+    errors = []
+    for _ in range(attempts):
+        err = _run_chromium(chromium, page, out, budget_ms, size)
+        if out.is_file() and out.stat().st_size > 0:
+            return np.asarray(Image.open(out).convert("RGB"), dtype=np.int16)
+        errors.append(err[-1000:])
+    raise AssertionError(f"no screenshot in {attempts} attempts: {errors}")
+
+
+def _run_chromium(chromium: str, page: Path, out: Path, budget_ms: int, size) -> str:
+    """One headless Chromium screenshot run (at most 40 s); returns its stderr."""
     with tempfile.TemporaryDirectory(prefix="oscar-chromium-") as profile:
         cmd = [
             chromium,
@@ -888,17 +903,19 @@ def _screenshot(
             stdin=subprocess.DEVNULL,
             start_new_session=True,
         )
+        err = b""
         try:
-            _, err = proc.communicate(timeout=90)
+            _, err = proc.communicate(timeout=40)
+        except subprocess.TimeoutExpired:
+            err = b"timed out after 40 s"
         finally:
             if proc.poll() is None:
                 proc.kill()
-                proc.wait()
+                proc.communicate()
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(proc.pid, signal.SIGKILL)
         assert not pid_alive(proc.pid)
-    assert out.is_file(), err.decode(errors="replace")[-2000:]
-    return np.asarray(Image.open(out).convert("RGB"), dtype=np.int16)
+    return err.decode(errors="replace")
 
 
 def _count(image: np.ndarray, centre, radius: int, kind: str) -> int:

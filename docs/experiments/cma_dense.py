@@ -7,7 +7,7 @@ candidate by its mean score over ``--trials`` random training trials, resampled 
 from the seed. Every ``--every`` generations the distribution mean is run on the full test
 protocol (hand mode, seed 0, 587 trials) and one line is printed.
 
-    pip install cma
+    pip install -e ".[experiments]"     # cma
     python docs/experiments/cma_dense.py --trials 200 --generations 1500 --seed 1   # ~13 min
 
 It is a diagnostic for ``docs/evolution_findings.md``, not a shipped baseline.

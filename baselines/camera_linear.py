@@ -23,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from oscar_kit.controller import PRIMARY_STEP_DEG, Action, Observation
-from oscar_kit.errors import InvalidArgument
+from oscar_kit.errors import InvalidArgument, check_positive
 from oscar_kit.robot import Oscar6
 
 #: The nominal pose of the map: joints 1-3 [deg].
@@ -51,13 +51,7 @@ class CameraLinearController:
         tolerance_m: float = 0.005,
         nominal_pose_deg: npt.ArrayLike = NOMINAL_POSE_DEG,
     ) -> None:
-        for label, value in (
-            ("gain", gain),
-            ("step_limit_deg", step_limit_deg),
-            ("tolerance_m", tolerance_m),
-        ):
-            if not (math.isfinite(value) and value > 0):
-                raise InvalidArgument(f"{label} must be a positive number, got {value!r}")
+        check_positive(gain=gain, step_limit_deg=step_limit_deg, tolerance_m=tolerance_m)
         self.robot = Oscar6() if robot is None else robot
         idx = list(self.robot.controlled)
         pose = np.radians(np.asarray(nominal_pose_deg, dtype=np.float64))

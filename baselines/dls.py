@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from oscar_kit.controller import PRIMARY_STEP_DEG, Action, Observation
-from oscar_kit.errors import InvalidArgument
+from oscar_kit.errors import InvalidArgument, check_positive
 from oscar_kit.robot import Oscar6
 
 
@@ -45,13 +45,7 @@ class DLSController:
         tolerance_m: float = 0.005,
         stall_m: float = 1e-4,
     ) -> None:
-        for label, value in (
-            ("damping_m", damping_m),
-            ("step_limit_deg", step_limit_deg),
-            ("tolerance_m", tolerance_m),
-        ):
-            if not (math.isfinite(value) and value > 0):
-                raise InvalidArgument(f"{label} must be a positive number, got {value!r}")
+        check_positive(damping_m=damping_m, step_limit_deg=step_limit_deg, tolerance_m=tolerance_m)
         if not (math.isfinite(stall_m) and stall_m >= 0):
             raise InvalidArgument(f"stall_m must be >= 0 [m], got {stall_m!r}")
         self.robot = Oscar6() if robot is None else robot

@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from oscar_kit.controller import PRIMARY_STEP_DEG, Action, Observation
-from oscar_kit.errors import InvalidArgument
+from oscar_kit.errors import check_positive
 from oscar_kit.ik import ElbowArmIK
 from oscar_kit.robot import Oscar6
 
@@ -38,9 +38,7 @@ class JointPathController:
         step_limit_deg: float = PRIMARY_STEP_DEG,
         tolerance_m: float = 0.005,
     ) -> None:
-        for label, value in (("step_limit_deg", step_limit_deg), ("tolerance_m", tolerance_m)):
-            if not (math.isfinite(value) and value > 0):
-                raise InvalidArgument(f"{label} must be a positive number, got {value!r}")
+        check_positive(step_limit_deg=step_limit_deg, tolerance_m=tolerance_m)
         self.robot = Oscar6() if robot is None else robot
         self.ik = ElbowArmIK(self.robot)
         self.step_limit_deg = step_limit_deg

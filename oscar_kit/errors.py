@@ -8,6 +8,7 @@ handlers keep working.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 
 
@@ -126,6 +127,13 @@ def check_choice(kind: str, value: object, valid: Sequence[object]) -> None:
         raise UnknownName(kind, value, valid)
 
 
+def check_positive(**values: float) -> None:
+    """Raise :class:`InvalidArgument` naming the first of ``values`` that is not finite and > 0."""
+    for label, value in values.items():
+        if not (math.isfinite(value) and value > 0):
+            raise InvalidArgument(f"{label} must be a positive number, got {value!r}")
+
+
 __all__ = [
     "ControllerError",
     "DependencyNotInstalled",
@@ -145,4 +153,5 @@ __all__ = [
     "UnsupportedRobot",
     "ViewerError",
     "check_choice",
+    "check_positive",
 ]

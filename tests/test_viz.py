@@ -440,20 +440,21 @@ def test_mesh_obstacles_are_drawn_as_triangles(viewer) -> None:
     assert geometry["type"] == "BufferGeometry"
 
 
-def test_mesh_visual_shapes_are_loaded_and_scaled(tmp_path, viewer) -> None:
+def test_mesh_visual_shapes_are_loaded_and_scaled(tmp_path) -> None:
     import trimesh
 
     from oscar_kit.robot import LinkShape
+    from oscar_kit.viz.drawing import shape_geometry
 
     path = tmp_path / "part.stl"
     trimesh.creation.box(extents=[0.1, 0.2, 0.3]).export(path)
     shape = LinkShape("link2", "mesh", (2.0, 2.0, 2.0), np.eye(4), str(path))
-    geometry, pose = viewer._shape_geometry(shape)
+    geometry, pose = shape_geometry(shape)
     np.testing.assert_allclose(np.ptp(geometry.vertices, axis=0), [0.2, 0.4, 0.6], atol=1e-6)
     np.testing.assert_array_equal(pose, np.eye(4))
     broken = LinkShape("link2", "mesh", (1.0, 1.0, 1.0), np.eye(4), str(tmp_path / "none.stl"))
     with pytest.raises(ok.errors.URDFError, match="cannot load mesh"):
-        viewer._shape_geometry(broken)
+        shape_geometry(broken)
 
 
 def test_play_animates_the_link_poses_with_the_right_timing(viewer, robot, episode) -> None:

@@ -25,11 +25,12 @@ from oscar_kit.viz.episodes import (
 from oscar_kit.viz.style import COLORS, ArmStyle, LegendEntry, resolve_color
 
 if TYPE_CHECKING:
-    from oscar_kit.viz.meshcat_viewer import Camera, MeshcatViewer
+    from oscar_kit.viz.camera import Camera
+    from oscar_kit.viz.meshcat_viewer import MeshcatViewer
     from oscar_kit.viz.server import MeshcatConnection, MeshcatServer, running_server_pids
 
 _LAZY = {
-    "Camera": "oscar_kit.viz.meshcat_viewer",
+    "Camera": "oscar_kit.viz.camera",
     "MeshcatViewer": "oscar_kit.viz.meshcat_viewer",
     "MeshcatConnection": "oscar_kit.viz.server",
     "MeshcatServer": "oscar_kit.viz.server",

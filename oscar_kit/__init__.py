@@ -20,6 +20,7 @@ from oscar_kit.evaluation import Report, evaluate
 from oscar_kit.ik import ElbowArmIK
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.pretrained import load_pretrained, pretrained_names
+from oscar_kit.reach.rules import ReachRules
 from oscar_kit.robot import LinkShape, Oscar6, default_urdf_path
 from oscar_kit.scene import (
     N_PAPER_PLACEMENTS,
@@ -59,6 +60,7 @@ __all__ = [
     "OscarError",
     "Placement",
     "ProximitySensors",
+    "ReachRules",
     "ReachTask",
     "Report",
     "Scene",

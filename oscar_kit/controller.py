@@ -39,6 +39,23 @@ PRIMARY_STEP_DEG = 5.0
 SECONDARY_STEP_DEG = 1.0
 
 
+def camera_offsets_m(offset_world_m: FloatArray, camera_rotation: FloatArray) -> FloatArray:
+    """Offsets (n, 3) [m] given in the world, expressed in camera frames (n, 3, 3) (columns =
+    camera axes): ``offset @ rotation`` per row.
+
+    Each rotation is read as a column-major block (Pinocchio's layout), so every row sums its
+    products in the same order whatever the layout of the stack.
+    """
+    r = np.asarray(camera_rotation, dtype=np.float64)
+    column_major = np.swapaxes(np.ascontiguousarray(np.swapaxes(r, -1, -2)), -1, -2)
+    return np.matmul(np.asarray(offset_world_m)[:, None, :], column_major)[:, 0, :]
+
+
+def capped_offsets_cm(offset_m: FloatArray) -> FloatArray:
+    """Offsets [m] as the paper's visual input: in cm, each component capped to ±10 cm."""
+    return np.clip(offset_m * 100.0, -TARGET_CAP_CM, TARGET_CAP_CM)
+
+
 @dataclass(frozen=True, eq=False)
 class Observation:
     """What a controller sees before one move.
@@ -63,13 +80,13 @@ class Observation:
     @property
     def offset_camera_m(self) -> FloatArray:
         """Target − hand in the camera frame [m], uncapped."""
-        return (self.target - self.hand) @ self.camera_rotation
+        return camera_offsets_m((self.target - self.hand)[None, :], self.camera_rotation[None])[0]
 
     @property
     def offset_cm(self) -> FloatArray:
         """Target − hand in the camera frame [cm], each component capped to ±10 cm (the
         paper's visual input)."""
-        return np.clip(self.offset_camera_m * 100.0, -TARGET_CAP_CM, TARGET_CAP_CM)
+        return capped_offsets_cm(self.offset_camera_m)
 
     @property
     def vector(self) -> FloatArray:
@@ -175,9 +192,22 @@ def decode_action(outputs: npt.ArrayLike, step_limit_rad: float) -> Action:
         )
     if not np.all(np.isfinite(a)):
         raise ControllerError(f"an action vector must be finite, got {a.tolist()}", a)
-    if a[6] > 0.0:
+    stop, dq = decode_actions(a[None, :], step_limit_rad)
+    if stop[0]:
         return Action(np.zeros(3), stop=True)
-    return Action(np.sign(a[0:6:2]) * np.clip(a[1:6:2], 0.0, 1.0) * step_limit_rad)
+    return Action(dq[0])
+
+
+def decode_actions(
+    outputs: FloatArray, step_limit_rad: float
+) -> tuple[npt.NDArray[np.bool_], FloatArray]:
+    """Stops (n,) and joint steps (n, 3) [rad] of output activations (n, 7) in design §4 order.
+
+    The rule of :func:`decode_action` for a batch (no checks: the caller has them).
+    """
+    stop = outputs[:, 6] > 0.0
+    dq = np.sign(outputs[:, 0:6:2]) * np.clip(outputs[:, 1:6:2], 0.0, 1.0) * step_limit_rad
+    return stop, dq
 
 
 def validate_action(action: object, n_controlled: int, step_limit_rad: float) -> Action:
@@ -216,6 +246,9 @@ __all__ = [
     "Controller",
     "Observation",
     "TwoStageController",
+    "camera_offsets_m",
+    "capped_offsets_cm",
     "decode_action",
+    "decode_actions",
     "validate_action",
 ]

@@ -26,20 +26,16 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from oscar_kit.collision import Mode, check_mode
-from oscar_kit.controller import PRIMARY_STEP_DEG, TARGET_CAP_CM, Observation, decode_action
+from oscar_kit.collision import Mode
+from oscar_kit.controller import TARGET_CAP_CM, Observation, decode_action
 from oscar_kit.errors import InvalidArgument, InvalidPlacement, InvalidTarget, check_choice
+from oscar_kit.reach.engine import Lockstep
+from oscar_kit.reach.rules import OUTCOMES, JointLimitRule, ReachRules, as_rules
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import N_PAPER_PLACEMENTS, paper_scene
 from oscar_kit.sensors import SENSOR_RANGE_M
 from oscar_kit.targets import paper_targets
-from oscar_kit.task import (
-    DEFAULT_JOINT_LIMITS,
-    MAX_MOVES,
-    JointLimitRule,
-    ReachTask,
-    check_joint_limits,
-)
+from oscar_kit.task import ReachTask
 
 ENV_ID = "OscarReach-v0"
 SPLITS = ("train", "test")
@@ -58,26 +54,30 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
         joint_limits: The joint-limit rule, ``"saturate"`` (default: joints stop at their
             limits) or ``"end"`` (a move past a limit ends the episode as illegal); replay an
             evolved network under its own rule (``net.joint_limits``).
+        rules: All the trial rules as one value (``net.rules`` replays a network under the
+            rules it was evolved with); the single keywords above change its fields.
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012  (Gymnasium declares it as a plain dict)
 
     def __init__(
         self,
-        mode: Mode = "hand",
+        mode: Mode | None = None,
         split: str = "train",
-        max_moves: int = MAX_MOVES,
-        step_limit_deg: float = PRIMARY_STEP_DEG,
+        max_moves: int | None = None,
+        step_limit_deg: float | None = None,
         robot: Oscar6 | None = None,
-        joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS,
+        joint_limits: JointLimitRule | None = None,
+        rules: ReachRules | None = None,
     ) -> None:
-        self.mode: Mode = check_mode(mode)
-        self.joint_limits: JointLimitRule = check_joint_limits(joint_limits)
+        self.rules = as_rules(rules, mode, step_limit_deg, max_moves, joint_limits)
+        self.mode: Mode = self.rules.mode
+        self.joint_limits: JointLimitRule = self.rules.joint_limits
         check_choice("split", split, SPLITS)
         self.split = split
         self.robot = Oscar6() if robot is None else robot
-        self.max_moves = max_moves
-        self.step_limit_deg = step_limit_deg
+        self.max_moves = self.rules.max_moves
+        self.step_limit_deg = self.rules.step_limit_deg
         self._targets = paper_targets()
         self._tasks: dict[int, ReachTask] = {}
         sensor_cm = SENSOR_RANGE_M * 100.0
@@ -90,6 +90,7 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
             dtype=np.float32,
         )
         self._task: ReachTask | None = None
+        self._trial: Lockstep | None = None
         self._q = self.robot.neutral()
         self._target = np.zeros(3)
         self._d_start = 1.0
@@ -100,14 +101,7 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _task_for(self, placement: int) -> ReachTask:
         if placement not in self._tasks:
-            self._tasks[placement] = ReachTask(
-                self.robot,
-                paper_scene(placement),
-                self.mode,
-                self.max_moves,
-                self.step_limit_deg,
-                joint_limits=self.joint_limits,
-            )
+            self._tasks[placement] = ReachTask(self.robot, paper_scene(placement), rules=self.rules)
         return self._tasks[placement]
 
     def _observation(self) -> tuple[np.ndarray, Observation]:
@@ -163,6 +157,9 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
         self._task, self._placement, self._target_index = task, k, i
         self._q = q.copy()
         self._target = pool[i].copy()
+        self._trial = Lockstep(
+            task.world, task.rules, q[None, :], self._target[None, :], np.zeros(1, np.int64)
+        )
         self._moves = 0
         self._d_start = float(np.linalg.norm(self.robot.hand_position(q) - self._target))
         self._d_prev = self._d_start
@@ -171,30 +168,24 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One move (see the module docstring)."""
-        task = self._task
-        if task is None:
+        task, trial = self._task, self._trial
+        if task is None or trial is None:
             raise InvalidArgument("call reset() before step()")
+        if not trial.running:
+            raise InvalidArgument("the episode has ended: call reset() before step()")
         decoded = decode_action(action, task.step_limit_rad)
-        dq = decoded.dq
-        outcome = None
-        if decoded.stop:
-            outcome = "stopped"
-        else:
-            q_next = task.apply(self._q, dq)
-            refused, _, _ = task.check_move(self._q, q_next)
-            if refused is not None:
-                outcome = refused
-            else:
-                self._q = q_next
-                self._moves += 1
+        trial.step(np.array([decoded.stop]), np.asarray(decoded.dq, np.float64)[None, :])
+        outcome: str | None = None
+        if not trial.running:
+            outcome = OUTCOMES[int(trial.outcome[0])]
+        self._q = trial.configurations()[0]
+        self._moves = int(trial.moves[0])
         vector, obs = self._observation()
         d_now = obs.distance_m
         progress = (self._d_prev - d_now) / self._d_start if self._d_start > 0 else 0.0
         self._d_prev = d_now
-        terminated = outcome is not None
-        truncated = not terminated and self._moves >= self.max_moves
-        if truncated:
-            outcome = "max_moves"
+        truncated = outcome == "max_moves"
+        terminated = outcome is not None and not truncated
         return vector, float(progress), terminated, truncated, self._info(obs, outcome, progress)
 
     def _info(self, obs: Observation, outcome: str | None, reward: float) -> dict[str, Any]:

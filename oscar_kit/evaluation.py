@@ -18,20 +18,19 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.collision import Mode, check_mode
-from oscar_kit.controller import PRIMARY_STEP_DEG, Action, Controller, Observation
+from oscar_kit.collision import Mode
+from oscar_kit.controller import Action, Controller, Observation
 from oscar_kit.errors import InvalidArgument, InvalidPlacement, check_seed
+from oscar_kit.reach.rules import ReachRules, replay_rules
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import N_PAPER_PLACEMENTS, Scene, paper_scene
 from oscar_kit.targets import paper_targets
 from oscar_kit.task import (
     DEFAULT_JOINT_LIMITS,
-    MAX_MOVES,
     OUTCOMES,
     Episode,
     JointLimitRule,
     ReachTask,
-    replay_rule,
     sample_starts_by_task,
 )
 
@@ -281,19 +280,25 @@ def summarize(
 
 def evaluate(
     controller: Controller | Callable[[Observation], Action],
-    mode: Mode = "hand",
+    mode: Mode | None = None,
     seed: int = 0,
     *,
     robot: Oscar6 | None = None,
     targets: npt.ArrayLike | None = None,
     placements: Iterable[int] | None = None,
-    max_moves: int = MAX_MOVES,
+    max_moves: int | None = None,
     step_limit_deg: float | None = None,
     keep_episodes: bool = False,
     progress: bool = False,
     joint_limits: JointLimitRule | None = None,
+    rules: ReachRules | None = None,
 ) -> Report:
     """Run the design §5 test protocol for ``controller``.
+
+    The trial rules are ``rules`` if given, else the ones the controller records (an evolved
+    network is replayed under the rules it was evolved with,
+    :func:`~oscar_kit.reach.rules.replay_rules`), else the primary hand-mode rules with the
+    controller's step limit; the single keywords change one setting each.
 
     Args:
         controller: A :class:`~oscar_kit.controller.Controller` (or a function of the
@@ -304,44 +309,35 @@ def evaluate(
         targets: Test targets [m], shape (n, 3); the 50 paper test targets if omitted.
         placements: Placement indices; all 12 if omitted.
         max_moves: Moves per trial.
-        step_limit_deg: Step limit [deg]; the controller's ``step_limit_deg`` if it has one,
-            else 5.
+        step_limit_deg: Step limit [deg].
         keep_episodes: Keep every :class:`Episode` on the report.
         progress: Show a progress bar (stderr).
-        joint_limits: The task's joint-limit rule, ``"saturate"`` or ``"end"``
-            (:mod:`oscar_kit.task`); if omitted, the rule an evolved network records (the one
-            it was evolved under), else ``"saturate"``.
+        joint_limits: The joint-limit rule, ``"saturate"`` or ``"end"``.
+        rules: All the trial rules as one value.
     """
-    mode = check_mode(mode)
-    joint_limits = replay_rule(controller, joint_limits)
+    rules = replay_rules(controller, rules, mode, step_limit_deg, max_moves, joint_limits)
     robot = Oscar6() if robot is None else robot
-    limit = step_limit_deg
-    if limit is None:
-        limit = float(getattr(controller, "step_limit_deg", PRIMARY_STEP_DEG))
     start = time.perf_counter()
     ks = _placements(placements)
     scenes = {k: paper_scene(k) for k in ks}
     trials, skipped = protocol_trials(robot, seed, targets, ks, [scenes[k] for k in ks])
-    tasks = {
-        k: ReachTask(robot, scenes[k], mode, max_moves, limit, joint_limits=joint_limits)
-        for k in ks
-    }
+    tasks = {k: ReachTask(robot, scenes[k], rules=rules) for k in ks}
     iterator: Iterable[Trial] = trials
     if progress:
         from tqdm import tqdm
 
-        iterator = tqdm(trials, desc=f"evaluate {mode}", unit="trial", leave=False)
+        iterator = tqdm(trials, desc=f"evaluate {rules.mode}", unit="trial", leave=False)
     episodes = [tasks[t.placement].rollout(controller, t.start_q, t.target) for t in iterator]
     name = str(getattr(controller, "name", type(controller).__name__))
     return summarize(
         episodes,
         controller=name,
-        mode=mode,
+        mode=rules.mode,
         seed=seed,
         skipped=skipped,
         wall_time_s=time.perf_counter() - start,
         keep_episodes=keep_episodes,
-        joint_limits=joint_limits,
+        joint_limits=rules.joint_limits,
     )
 
 

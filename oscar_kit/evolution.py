@@ -59,6 +59,7 @@ from oscar_kit.files import (
     temporary_path,
 )
 from oscar_kit.network import ControllerNetwork, check_scale
+from oscar_kit.reach.rules import ReachRules
 from oscar_kit.robot import Oscar6
 from oscar_kit.rollout import BatchedBackend, RolloutBackend, TrialBatch, run_secondary
 from oscar_kit.rollout.parallel import ProcessBackend, RayBackend
@@ -226,6 +227,11 @@ class EvolutionConfig:
         """The evolving stage's step limit [deg]."""
         return PRIMARY_STEP_DEG if self.stage == "primary" else SECONDARY_STEP_DEG
 
+    @property
+    def rules(self) -> ReachRules:
+        """The evolving stage's trial rules (recorded in every network it saves)."""
+        return ReachRules(self.mode, self.step_limit_deg, self.max_moves, self.joint_limits)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable settings."""
         out = asdict(self)
@@ -287,26 +293,23 @@ class TrialRunner:
 
     Args:
         robot: The arm.
-        mode: Collision mode.
-        max_moves: Moves per stage.
+        rules: The primary stage's rules (mode, moves per stage, joint-limit rule); a
+            collision mode alone stands for the primary rules in that mode.
         primary: The fixed primary network for secondary-stage trials.
         backend: The rollout back-end (in-process batched rollouts if omitted).
-        joint_limits: The task's joint-limit rule (:mod:`oscar_kit.task`).
     """
 
     def __init__(
         self,
         robot: Oscar6,
-        mode: Mode,
-        max_moves: int = MAX_MOVES,
+        rules: ReachRules | Mode,
         primary: ControllerNetwork | None = None,
         backend: RolloutBackend | None = None,
-        joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS,
     ) -> None:
         self.robot = robot
-        self.mode = mode
-        self.max_moves = max_moves
-        self.joint_limits = check_joint_limits(joint_limits)
+        primary_rules = rules if isinstance(rules, ReachRules) else ReachRules.primary(rules)
+        self.rules = primary_rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
+        self.mode = self.rules.mode
         self.primary = primary
         self.backend = BatchedBackend(robot) if backend is None else backend
         self._tasks: dict[tuple[int, float], ReachTask] = {}
@@ -316,7 +319,9 @@ class TrialRunner:
         key = (placement, step_limit_deg)
         if key not in self._tasks:
             self._tasks[key] = ReachTask(
-                self.robot, paper_scene(placement), self.mode, self.max_moves, step_limit_deg
+                self.robot,
+                paper_scene(placement),
+                rules=self.rules.replace(step_limit_deg=step_limit_deg),
             )
         return self._tasks[key]
 
@@ -339,23 +344,13 @@ class TrialRunner:
                 w_in,
                 w_out,
                 batch,
-                mode=self.mode,
-                max_moves=self.max_moves,
-                primary_max_moves=self.max_moves,
+                self.rules.replace(step_limit_deg=SECONDARY_STEP_DEG),
+                primary_rules=self.rules,
                 handover="stopped",
-                joint_limits=self.joint_limits,
             )
             result, moves = both.secondary, both.primary.moves + both.secondary.moves
         else:
-            result = self.backend.run(
-                w_in,
-                w_out,
-                batch,
-                mode=self.mode,
-                step_limit_deg=PRIMARY_STEP_DEG,
-                max_moves=self.max_moves,
-                joint_limits=self.joint_limits,
-            )
+            result = self.backend.run_rules(w_in, w_out, batch, self.rules)
             moves = result.moves
         return Outcomes(
             np.asarray(result.score, dtype=np.float64),
@@ -556,11 +551,9 @@ class EvolutionRun:
         self._progress: _Progress | None = None
         self.runner = TrialRunner(
             self.robot,
-            config.mode,
-            config.max_moves,
+            config.rules.replace(step_limit_deg=PRIMARY_STEP_DEG),
             self.primary,
             self.backend,
-            joint_limits=config.joint_limits,
         )
         self._test = test_trials(self.robot, config.seed, self.runner)
         self._validation = (
@@ -625,24 +618,12 @@ class EvolutionRun:
         the run's rollout back-end (the same report as :func:`oscar_kit.evaluate`)."""
         from oscar_kit.rollout.evaluate import evaluate_networks
 
+        rules = self.runner.rules  # the primary's: the secondary runs at its own step limit
         if net.stage == "secondary" and self.primary is not None:
             return evaluate_networks(
-                self.primary,
-                net,
-                mode=self.config.mode,
-                robot=self.robot,
-                backend=self.backend,
-                max_moves=self.config.max_moves,
-                joint_limits=self.config.joint_limits,
+                self.primary, net, robot=self.robot, backend=self.backend, rules=rules
             )
-        return evaluate_networks(
-            net,
-            mode=self.config.mode,
-            robot=self.robot,
-            backend=self.backend,
-            max_moves=self.config.max_moves,
-            joint_limits=self.config.joint_limits,
-        )
+        return evaluate_networks(net, robot=self.robot, backend=self.backend, rules=rules)
 
     def _metadata(self, generation: int, test: dict[str, float]) -> dict[str, Any]:
         from oscar_kit import __version__
@@ -652,6 +633,7 @@ class EvolutionRun:
             "stage": self.config.stage,
             "step_limit_deg": self.config.step_limit_deg,
             "mode": self.config.mode,
+            "max_moves": self.config.max_moves,
             "joint_limits": self.config.joint_limits,
             "input_scale": self.config.input_scale,
             "output_scale": self.config.output_scale,

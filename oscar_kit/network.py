@@ -30,7 +30,7 @@ from oscar_kit.controller import (
     decode_action,
 )
 from oscar_kit.errors import FileFormatError, InvalidArgument
-from oscar_kit.task import JointLimitRule, check_joint_limits
+from oscar_kit.reach.rules import MAX_MOVES, JointLimitRule, ReachRules, check_joint_limits
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -201,6 +201,20 @@ class ControllerNetwork:
         Networks saved before the rule was recorded were all evolved under ``"end"``.
         """
         return check_joint_limits(str(self.metadata.get("joint_limits", "end")))
+
+    @property
+    def rules(self) -> ReachRules:
+        """The trial rules the network was evolved under, and is replayed under.
+
+        The stage's step limit, and from :attr:`metadata` the collision mode (``"hand"`` if
+        not recorded), the moves per trial (40) and :attr:`joint_limits`.
+        """
+        return ReachRules(
+            mode=str(self.metadata.get("mode", "hand")),  # type: ignore[arg-type]
+            step_limit_deg=self.step_limit_deg,
+            max_moves=int(self.metadata.get("max_moves", MAX_MOVES)),
+            joint_limits=self.joint_limits,
+        )
 
     @property
     def step_limit_rad(self) -> float:

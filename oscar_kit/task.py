@@ -23,135 +23,63 @@ Motion between moves: ``"hand"`` mode checks the end configuration of each move 
 paper). ``"full_arm"`` mode checks intermediate configurations along the joint-space segment so
 that no point of the arm moves more than 1 cm between two checks, so a link cannot tunnel
 through a box.
+
+Where the rules are written: this module is the per-arm view. :class:`ReachTask` runs a batch
+of one through the move loop of :mod:`oscar_kit.reach.engine`, whose move rule is
+:mod:`oscar_kit.world.motion`, whose sensors are :mod:`oscar_kit.world.sensors`, and whose
+settings are one :class:`~oscar_kit.reach.rules.ReachRules`. Change a rule there, once.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.collision import CollisionChecker, Contact, Mode, check_mode
+from oscar_kit.collision import CollisionChecker, Contact, Mode
 from oscar_kit.controller import (
-    PRIMARY_STEP_DEG,
     Action,
     Controller,
     Observation,
     validate_action,
 )
-from oscar_kit.errors import InvalidArgument, InvalidConfiguration, as_float_array, check_choice
+from oscar_kit.errors import InvalidArgument, as_float_array
+from oscar_kit.reach.engine import Lockstep, check_starts
+from oscar_kit.reach.episode import Episode
+from oscar_kit.reach.rules import (
+    CODE_ILLEGAL,
+    DEFAULT_JOINT_LIMITS,
+    JOINT_LIMIT_RULES,
+    MAX_MOVES,
+    OUTCOMES,
+    JointLimitRule,
+    Outcome,
+    ReachRules,
+    as_rules,
+    check_joint_limits,
+    replay_rules,
+)
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import Scene
 from oscar_kit.targets import in_reach_space, maybe_in_reach_space
-
-if TYPE_CHECKING:
-    from oscar_kit.rollout.kinematics import ChainKinematics
+from oscar_kit.world.model import World
+from oscar_kit.world.motion import ALLOWED, SUBSTEP_M, apply_moves
 
 FloatArray = npt.NDArray[np.float64]
-Outcome = Literal["stopped", "illegal", "collision", "max_moves"]
-JointLimitRule = Literal["end", "saturate"]
-#: The joint-limit rules: ``"saturate"`` (the default: joints stop at their limits) and
-#: ``"end"`` (the strict reading: a move past a limit is illegal and ends the trial).
-JOINT_LIMIT_RULES: tuple[JointLimitRule, ...] = ("end", "saturate")
-#: The rule in force unless a caller, a network's metadata or an episode file says otherwise.
-DEFAULT_JOINT_LIMITS: JointLimitRule = "saturate"
-OUTCOMES: tuple[Outcome, ...] = ("stopped", "illegal", "collision", "max_moves")
 
-MAX_MOVES = 40
-#: Largest displacement of any arm point between two full-arm checks [m].
-SUBSTEP_M = 0.01
 #: Start and target keep this distance from every obstacle: hand radius + 2 cm [m].
 OBSTACLE_MARGIN_M = 0.07
 #: Largest start angle of joint 1 [rad]: starts lie in the reach space, as the targets.
 START_JOINT1_RAD = math.radians(90.0)
 #: Candidates drawn at a time per generator by :meth:`ReachTask.sample_starts`.
 START_BLOCK = 16
-
-
-@dataclass(frozen=True, eq=False)
-class Episode:
-    """The record of one trial.
-
-    Attributes:
-        q: Configurations [rad], shape (moves + 1, nq); ``q[0]`` is the start.
-        hand: Hand positions [m], shape (moves + 1, 3).
-        target: Target position [m].
-        outcome: How the trial ended (:data:`OUTCOMES`).
-        score: Fraction of the start distance covered (negative if the hand moved away).
-        start_distance_cm: Hand-to-target distance at the start [cm].
-        final_distance_cm: Hand-to-target distance at the end [cm].
-        mode: Collision mode of the trial.
-        placement: Paper placement index of the scene, if any.
-        blocked_q: For ``"illegal"``/``"collision"``, the configuration the refused move would
-            have reached (or the first refused intermediate one), else ``None``.
-        contacts: What the refused move touched (empty unless ``"collision"``/``"illegal"``).
-        robot_name: Name of the robot model.
-        step_limit_deg: The task's step limit [deg].
-        joint_limits: The task's joint-limit rule.
-    """
-
-    q: FloatArray
-    hand: FloatArray
-    target: FloatArray
-    outcome: Outcome
-    score: float
-    start_distance_cm: float
-    final_distance_cm: float
-    mode: Mode
-    placement: int | None = None
-    blocked_q: FloatArray | None = None
-    contacts: tuple[Contact, ...] = field(default=())
-    robot_name: str = "oscar6"
-    step_limit_deg: float = PRIMARY_STEP_DEG
-    joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS
-
-    @property
-    def moves(self) -> int:
-        """Number of moves made."""
-        return len(self.q) - 1
-
-    @property
-    def collided(self) -> bool:
-        """Whether the trial ended in a collision."""
-        return self.outcome == "collision"
-
-
-def _max_lever_arms(robot: Oscar6, checker: CollisionChecker) -> FloatArray:
-    """Per controlled joint, a bound [m] on the distance of any checked point from its axis.
-
-    Triangle inequality along the chain: the joint offsets from the joint to the shape's joint,
-    plus the shape centre's offset in that joint's frame, plus the shape's bounding radius. It
-    holds for every configuration, so a move ``dq`` displaces no point by more than
-    ``sum_j bound_j * |dq_j|`` (the joints' motion is linear in the interpolation parameter).
-    """
-    model = robot.model
-    bounds = np.zeros(len(robot.controlled))
-    for k, j in enumerate(robot.controlled):
-        joint_id = j + 1  # pinocchio joint ids start after the universe
-        for body in checker.bodies:
-            frame = model.frames[robot.frame_id(body.link)]
-            chain = []
-            jid = frame.parentJoint
-            while jid > joint_id:
-                chain.append(jid)
-                jid = model.parents[jid]
-            if jid != joint_id:
-                continue  # the body is not moved by this joint
-            offsets = sum(
-                float(np.linalg.norm(model.jointPlacements[c].translation)) for c in chain
-            )
-            centre = (frame.placement * body.local).translation
-            reach = offsets + float(np.linalg.norm(centre)) + body.radius
-            bounds[k] = max(bounds[k], reach)
-    return bounds
+_SCENE0 = np.zeros(1, dtype=np.int64)
 
 
 class ReachTask:
-    """The reach task in one scene.
+    """The reach task in one scene: a batch of one over :class:`~oscar_kit.reach.engine.Lockstep`.
 
     Args:
         robot: The arm.
@@ -163,72 +91,75 @@ class ReachTask:
         checker: A prebuilt checker for ``robot``, ``scene`` and ``mode`` (built if omitted).
         joint_limits: ``"saturate"`` (default): joints stop at their limits and the trial goes
             on; ``"end"``: a move past a joint limit is illegal (module docstring).
+        rules: All four settings as one :class:`~oscar_kit.reach.rules.ReachRules` (the
+            primary hand-mode rules if omitted); the single keywords above change its fields.
     """
 
     def __init__(
         self,
         robot: Oscar6,
         scene: Scene,
-        mode: Mode = "hand",
-        max_moves: int = MAX_MOVES,
-        step_limit_deg: float = PRIMARY_STEP_DEG,
+        mode: Mode | None = None,
+        max_moves: int | None = None,
+        step_limit_deg: float | None = None,
         *,
         checker: CollisionChecker | None = None,
-        joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS,
+        joint_limits: JointLimitRule | None = None,
+        rules: ReachRules | None = None,
     ) -> None:
         self.robot = robot
         self.scene = scene
-        self.mode: Mode = check_mode(mode)
-        self.joint_limits: JointLimitRule = check_joint_limits(joint_limits)
-        if isinstance(max_moves, bool) or not isinstance(max_moves, int) or max_moves < 1:
-            raise InvalidArgument(f"max_moves must be a positive integer, got {max_moves!r}")
-        if not (math.isfinite(step_limit_deg) and step_limit_deg > 0):
-            raise InvalidArgument(f"step_limit_deg must be > 0 [deg], got {step_limit_deg!r}")
-        self.max_moves = max_moves
-        self.step_limit_deg = float(step_limit_deg)
-        self.step_limit_rad = math.radians(step_limit_deg)
+        self.rules = as_rules(rules, mode, step_limit_deg, max_moves, joint_limits)
+        self.mode: Mode = self.rules.mode
+        self.joint_limits: JointLimitRule = self.rules.joint_limits
+        self.max_moves = self.rules.max_moves
+        self.step_limit_deg = self.rules.step_limit_deg
+        self.step_limit_rad = self.rules.step_limit_rad
         if checker is None:
             checker = CollisionChecker(robot, scene, mode=self.mode)
         elif checker.mode != self.mode or checker.scene is not scene or checker.robot is not robot:
             raise InvalidArgument("checker must be built for the same robot, scene and mode")
         self.checker = checker
+        self.world = World(robot, [scene], checkers={self.mode: [checker]})
+        self._motion = self.world.motion(self.mode)
         self.controlled = list(robot.controlled)
-        self._lever = _max_lever_arms(robot, checker) if self.mode == "full_arm" else None
+        self._ctrl = np.array(self.controlled, dtype=np.int64)
         self._full: CollisionChecker | None = checker if self.mode == "full_arm" else None
-        self._chain: ChainKinematics | None = None
         self._lower = robot.lower[self.controlled].copy()
         self._upper = robot.upper[self.controlled].copy()
 
     @property
     def lever_arms_m(self) -> FloatArray | None:
         """Per controlled joint, the bound [m] :meth:`substeps` uses (``None`` in hand mode)."""
-        return None if self._lever is None else self._lever.copy()
+        lever = self._motion.lever_arms_m
+        return None if lever is None else lever.copy()
 
-    # ------------------------------------------------------------------ rules
+    # ------------------------------------------------------------------ rules (batches of one)
     def observe(self, q: FloatArray, target: FloatArray, move: int) -> Observation:
         """The observation at configuration ``q``."""
-        q_ro = np.array(q)
+        q_ro = np.array(q, dtype=np.float64)
         q_ro.setflags(write=False)
-        hand = self.robot.hand_position(q)
-        rotation = self.robot.camera_rotation(q)
-        sensors = self.checker.sensors.read_cm(hand)
-        return Observation(q_ro, hand, target, sensors, move, rotation)
+        poses = self.world.contacts(self.mode).body_poses(q_ro[None, :], camera=True)
+        hand = poses.translation[0, self.world.contacts(self.mode).hand_body()].copy()
+        sensors = self.world.sensors.read_cm(hand[None, :], _SCENE0)[0]
+        rotation = poses.camera_rotation
+        if rotation is None:  # body_poses(camera=True) always has it
+            raise InvalidArgument("camera rotations are needed for the target offset")
+        return Observation(q_ro, hand, target, sensors, move, np.asfortranarray(rotation[0]))
 
     def apply(self, q: FloatArray, dq: FloatArray) -> FloatArray:
         """The configuration a move of the controlled joints by ``dq`` [rad] asks for: ``q`` plus
         ``dq``, with each joint stopped at its limit under the ``"saturate"`` rule."""
-        q_next = q.copy()
-        q_next[self.controlled] += dq
-        if self.joint_limits == "saturate":
-            q_next[self.controlled] = np.clip(q_next[self.controlled], self._lower, self._upper)
-        return q_next
+        step = np.asarray(dq, dtype=np.float64)[None, :]
+        q_from = np.asarray(q, dtype=np.float64)[None, :]
+        return apply_moves(q_from, step, self._ctrl, self._lower, self._upper, self.joint_limits)[0]
 
     def substeps(self, dq: FloatArray) -> int:
         """Number of checks along a move of the controlled joints by ``dq`` [rad]."""
-        if self._lever is None:
-            return 1
-        travel = float(np.abs(dq) @ self._lever)
-        return max(1, math.ceil(travel / SUBSTEP_M))
+        q_from = np.zeros((1, self.robot.nq))
+        q_to = q_from.copy()
+        q_to[0, self._ctrl] = dq
+        return int(self._motion.substeps(q_from, q_to)[0])
 
     def check_move(
         self, q_from: FloatArray, q_to: FloatArray
@@ -238,16 +169,19 @@ class ReachTask:
         Returns ``(None, None, ())`` for an allowed move, else the outcome (``"illegal"`` or
         ``"collision"``), the refused configuration and its contacts.
         """
-        if not self.robot.within_limits(q_to):
-            return "illegal", q_to, ()
-        n = self.substeps(q_to[self.controlled] - q_from[self.controlled])
-        for i in range(1, n + 1):
-            q = q_to if i == n else q_from + (q_to - q_from) * (i / n)
-            if self.checker.in_collision(q):
-                report = self.checker.check(q)
-                outcome: Outcome = "illegal" if report.floor else "collision"
-                return outcome, q, report.contacts
-        return None, None, ()
+        a = np.asarray(q_from, dtype=np.float64)[None, :]
+        b = np.asarray(q_to, dtype=np.float64)[None, :]
+        contacts = self._motion.contacts
+        poses_from = contacts.body_poses(a) if self.mode == "full_arm" else None
+        code = int(self._motion.check(a, b, poses_from, contacts.body_poses(b), _SCENE0)[0])
+        if code == ALLOWED:
+            return None, None, ()
+        blocked = self._motion.refused_configuration(a[0], b[0], 0)
+        touching: tuple[Contact, ...] = ()
+        if self.robot.within_limits(blocked):
+            touching = self.checker.check(blocked).contacts
+        outcome: Outcome = "illegal" if code == CODE_ILLEGAL else "collision"
+        return outcome, blocked, touching
 
     def validate_start(
         self, start_q: npt.ArrayLike, target: npt.ArrayLike
@@ -257,11 +191,7 @@ class ReachTask:
         t = as_float_array(target, "target [m]")
         if t.shape != (3,) or not np.all(np.isfinite(t)):
             raise InvalidArgument(f"target must be 3 finite numbers [m], got {target!r}")
-        self.robot.check_within_limits(q)
-        report = self.checker.check(q)
-        if report:
-            touching = ", ".join(f"{c.body}-{c.other}" for c in report.contacts)
-            raise InvalidConfiguration(f"start configuration is not collision-free ({touching})")
+        check_starts(self.world, self.rules, q[None, :], _SCENE0)
         return q.copy(), t
 
     # ------------------------------------------------------------------ trial
@@ -277,60 +207,37 @@ class ReachTask:
             InvalidConfiguration: The start is out of limits or in collision.
             ControllerError: The controller returned a malformed action.
         """
-        q, target_m = self.validate_start(start_q, target)
+        q = self.robot.validate_q(start_q)
+        target_m = as_float_array(target, "target [m]")
+        if target_m.shape != (3,) or not np.all(np.isfinite(target_m)):
+            raise InvalidArgument(f"target must be 3 finite numbers [m], got {target!r}")
+        trial = Lockstep(
+            self.world, self.rules, q[None, :], target_m[None, :], _SCENE0, record=True
+        )
         act = controller.act if hasattr(controller, "act") else controller
         reset = getattr(controller, "reset", None)
         if callable(reset):
             reset()
-        qs = [q.copy()]
-        hands = [self.robot.hand_position(q)]
-        outcome: Outcome = "max_moves"
-        blocked: FloatArray | None = None
-        contacts: tuple[Contact, ...] = ()
-        for move in range(self.max_moves):
-            obs = self.observe(q, target_m, move)
-            action = validate_action(act(obs), len(self.controlled), self.step_limit_rad)
+        n_ctrl = len(self.controlled)
+        halt = np.zeros((1, n_ctrl))
+        while trial.running:
+            seen = trial.inputs()
+            q_ro = np.array(seen.q[0])
+            q_ro.setflags(write=False)
+            obs = Observation(
+                q_ro,
+                seen.hand[0].copy(),
+                target_m,
+                seen.sensors_cm[0],
+                seen.move,
+                np.asfortranarray(seen.camera_rotation[0]),
+            )
+            action = validate_action(act(obs), n_ctrl, self.step_limit_rad)
             if action.stop:
-                outcome = "stopped"
-                break
-            q_next = self.apply(q, action.dq)
-            refused, blocked, contacts = self.check_move(q, q_next)
-            if refused is not None:
-                outcome = refused
-                break
-            q = q_next
-            qs.append(q.copy())
-            hands.append(self.robot.hand_position(q))
-        return self._episode(np.array(qs), np.array(hands), target_m, outcome, blocked, contacts)
-
-    def _episode(
-        self,
-        qs: FloatArray,
-        hands: FloatArray,
-        target: FloatArray,
-        outcome: Outcome,
-        blocked: FloatArray | None,
-        contacts: tuple[Contact, ...],
-    ) -> Episode:
-        d0 = float(np.linalg.norm(hands[0] - target))
-        d1 = float(np.linalg.norm(hands[-1] - target))
-        score = (d0 - d1) / d0 if d0 > 0.0 else 0.0
-        return Episode(
-            q=qs,
-            hand=hands,
-            target=target,
-            outcome=outcome,
-            score=score,
-            start_distance_cm=d0 * 100.0,
-            final_distance_cm=d1 * 100.0,
-            mode=self.mode,
-            placement=self.scene.placement,
-            blocked_q=blocked,
-            contacts=contacts,
-            robot_name=self.robot.name,
-            step_limit_deg=self.step_limit_deg,
-            joint_limits=self.joint_limits,
-        )
+                trial.step(np.ones(1, dtype=bool), halt)
+            else:
+                trial.step(np.zeros(1, dtype=bool), np.asarray(action.dq, np.float64)[None, :])
+        return trial.episodes()[0]
 
     # ------------------------------------------------------------------ starts
     def valid_target(self, target: npt.ArrayLike) -> bool:
@@ -381,7 +288,7 @@ class ReachTask:
             q = np.zeros((len(pending) * block, self.robot.nq))
             draws = [rngs[i].uniform(low, high, size=(block, n_ctrl)) for i in pending]
             q[:, self.controlled] = np.concatenate(draws)
-            maybe = maybe_in_reach_space(self._kinematics().hand_position(q))
+            maybe = maybe_in_reach_space(self.world.kinematics.hand_position(q))
             left = []
             for row, i in enumerate(pending):
                 for j in range(row * block, (row + 1) * block):
@@ -407,38 +314,17 @@ class ReachTask:
             return False
         return not self._full_checker().in_collision(q)
 
-    def _kinematics(self) -> ChainKinematics:
-        if self._chain is None:
-            from oscar_kit.rollout.kinematics import ChainKinematics  # the package imports this one
-
-            self._chain = ChainKinematics(self.robot)
-        return self._chain
-
     def _full_checker(self) -> CollisionChecker:
         if self._full is None:
             self._full = CollisionChecker(self.robot, self.scene, mode="full_arm")
         return self._full
 
 
-def check_joint_limits(rule: object) -> JointLimitRule:
-    """Return ``rule`` if it is in :data:`JOINT_LIMIT_RULES`; else raise :class:`UnknownName`."""
-    check_choice("joint-limit rule", rule, JOINT_LIMIT_RULES)
-    return rule  # type: ignore[return-value]
-
-
 def replay_rule(controller: object, joint_limits: object = None) -> JointLimitRule:
-    """The joint-limit rule to run ``controller`` under.
-
-    ``joint_limits`` if given; else the rule the controller records (an evolved network's
-    :attr:`~oscar_kit.network.ControllerNetwork.joint_limits`, the rule it was evolved under);
-    else :data:`DEFAULT_JOINT_LIMITS`.
-    """
-    if joint_limits is not None:
-        return check_joint_limits(joint_limits)
-    recorded = getattr(controller, "joint_limits", None)
-    if recorded is None:
-        return DEFAULT_JOINT_LIMITS
-    return check_joint_limits(recorded)
+    """The joint-limit rule to run ``controller`` under: ``joint_limits`` if given, else the
+    rule it records (:func:`~oscar_kit.reach.rules.replay_rules`)."""
+    rule = None if joint_limits is None else check_joint_limits(joint_limits)
+    return replay_rules(controller, joint_limits=rule).joint_limits
 
 
 def sample_starts_by_task(
@@ -474,6 +360,7 @@ __all__ = [
     "Episode",
     "JointLimitRule",
     "Outcome",
+    "ReachRules",
     "ReachTask",
     "check_joint_limits",
     "replay_rule",

@@ -1,4 +1,5 @@
-"""Independent geometric references for the tests (closed forms, no FCL)."""
+"""Independent references for the tests: closed-form geometry (no FCL), proximity readings by
+face-by-face ray casting, and yourdfpy forward kinematics (no Pinocchio)."""
 
 from __future__ import annotations
 
@@ -7,11 +8,173 @@ import numpy as np
 _GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
 
 
+_FACES_CACHE: dict[bytes, tuple[np.ndarray, ...]] = {}
+
+
+def box_faces(pose: np.ndarray, extents: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The six faces of an oriented box, built from its eight world-space corners.
+
+    Returns ``(origin, edge1, edge2, normal)``, each (6, 3): face ``f`` is the parallelogram
+    ``origin[f] + s * edge1[f] + t * edge2[f]`` for ``s, t`` in [0, 1], ``normal[f]`` its unit
+    outward normal (pointing away from the corners' centroid).
+    """
+    key = np.asarray(pose, dtype=float).tobytes() + np.asarray(extents, dtype=float).tobytes()
+    if key in _FACES_CACHE:
+        return _FACES_CACHE[key]
+    bits = np.array([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)], dtype=float)
+    corners = pose[:3, 3] + ((bits - 0.5) * np.asarray(extents)) @ pose[:3, :3].T
+    centroid = corners.mean(axis=0)
+
+    def corner(b: list[int]) -> np.ndarray:
+        return corners[4 * b[0] + 2 * b[1] + b[2]]
+
+    origins, edges1, edges2, normals = [], [], [], []
+    for axis in range(3):
+        u, v = (a for a in range(3) if a != axis)
+        for side in (0, 1):
+            base = [0, 0, 0]
+            base[axis] = side
+            along_u, along_v = list(base), list(base)
+            along_u[u] = along_v[v] = 1
+            o = corner(base)
+            e1 = corner(along_u) - o
+            e2 = corner(along_v) - o
+            n = np.cross(e1, e2)
+            n /= np.linalg.norm(n)
+            if np.dot(n, o - centroid) < 0.0:
+                n = -n
+            origins.append(o)
+            edges1.append(e1)
+            edges2.append(e2)
+            normals.append(n)
+    faces = (np.array(origins), np.array(edges1), np.array(edges2), np.array(normals))
+    for array in faces:
+        array.setflags(write=False)
+    _FACES_CACHE[key] = faces
+    return faces
+
+
 def point_box_distance(p: np.ndarray, pose: np.ndarray, extents: np.ndarray) -> np.ndarray:
-    """Euclidean distance from points (..., 3) to a solid oriented box (0 inside)."""
-    local = (p - pose[:3, 3]) @ pose[:3, :3]
-    excess = np.maximum(np.abs(local) - 0.5 * extents, 0.0)
-    return np.linalg.norm(excess, axis=-1)
+    """Euclidean distance from points (..., 3) to a solid oriented box (0 inside).
+
+    Face by face, not in the box frame: outside the box the nearest point lies on its
+    boundary, the union of the six faces, so the distance is the smallest distance to a face
+    rectangle, from the point's coordinates along the face's two edges and its normal (the
+    nearest point of the rectangle clips the edge coordinates to the edges); a point behind
+    every face plane is inside.
+    """
+    o, e1, e2, n = box_faces(pose, extents)
+    lengths = np.concatenate([np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1)])
+    axes = np.concatenate([np.concatenate([e1, e2]) / lengths[:, None], n])  # (18, 3)
+    offsets = np.einsum("fk,fk->f", np.concatenate([o, o, o]), axes)
+    pts = np.asarray(p, dtype=float)
+    rows = np.ascontiguousarray(pts.reshape(-1, 3).T)  # (3, n)
+    # Per face and point: coordinates along the face's edge 1, edge 2 (rows 0-11) and the
+    # height above its plane (rows 12-17), measured from the face's origin corner.
+    coords = axes[:, :1] * rows[0] + axes[:, 1:2] * rows[1] + axes[:, 2:] * rows[2]
+    coords -= offsets[:, None]
+    edge = coords[:12]
+    edge -= np.clip(edge, 0.0, lengths[:, None])  # in-plane distance beyond the edges
+    height = coords[12:]
+    inside = height.max(axis=0) <= 0.0
+    np.square(coords, out=coords)
+    to_face = np.sqrt((edge[:6] + edge[6:] + height).min(axis=0))
+    return np.where(inside, 0.0, to_face).reshape(pts.shape[:-1])
+
+
+#: The proximity sensors' world directions in observation order (design §3): -x, +x, -y, +y,
+#: +z, -z, written out here rather than imported.
+SENSOR_AXES = np.array(
+    [
+        [-1.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0],
+        [0.0, -1.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, 0.0, 1.0],
+        [0.0, 0.0, -1.0],
+    ]
+)
+
+
+def ray_box_faces_distance(
+    origin: np.ndarray, direction: np.ndarray, pose: np.ndarray, extents: np.ndarray
+) -> float:
+    """Distance along one ray to a solid oriented box: 0 if it starts inside, else the nearest
+    crossing of a face parallelogram (ray/plane intersection, then the hit's edge parameters
+    in [0, 1]); ``inf`` on a miss."""
+    o, e1, e2, n = box_faces(pose, extents)
+    if np.all(np.einsum("fk,fk->f", origin - o, n) <= 0.0):  # behind every face plane
+        return 0.0
+    best = np.inf
+    for f in range(6):
+        denom = float(direction @ n[f])
+        if abs(denom) < 1e-15:
+            continue  # parallel to the face's plane: crosses it nowhere
+        t = float((o[f] - origin) @ n[f]) / denom
+        if t < 0.0:
+            continue
+        w = origin + t * direction - o[f]
+        s1 = float(w @ e1[f]) / float(e1[f] @ e1[f])
+        s2 = float(w @ e2[f]) / float(e2[f] @ e2[f])
+        if 0.0 <= s1 <= 1.0 and 0.0 <= s2 <= 1.0:
+            best = min(best, t)
+    return best
+
+
+def ray_floor_distance(origin: np.ndarray, direction: np.ndarray) -> float:
+    """Distance along one ray to the solid floor z <= 0: 0 from inside it, ``inf`` if the ray
+    does not go down."""
+    if origin[2] <= 0.0:
+        return 0.0
+    if direction[2] >= 0.0:
+        return np.inf
+    return float(origin[2] / -direction[2])
+
+
+def sensor_readings_cm(
+    hand: np.ndarray,
+    boxes: list[tuple[np.ndarray, np.ndarray]],
+    floor: bool,
+    hand_radius_m: float = 0.05,
+    range_cm: float = 10.0,
+) -> np.ndarray:
+    """The six proximity readings [cm] of a hand sphere centred at ``hand`` [m].
+
+    Each ray starts on the sphere's surface along its world axis (:data:`SENSOR_AXES`) and
+    reads the distance to the first box (``(pose, extents)``) or floor it meets, capped at
+    ``range_cm`` (exactly ``range_cm`` when nothing is in range).
+    """
+    out = np.full(6, range_cm)
+    for k, d in enumerate(SENSOR_AXES):
+        origin = np.asarray(hand, dtype=float) + hand_radius_m * d
+        hits = [ray_box_faces_distance(origin, d, pose, ext) for pose, ext in boxes]
+        if floor:
+            hits.append(ray_floor_distance(origin, d))
+        nearest = min(hits, default=np.inf)
+        if nearest * 100.0 < range_cm:
+            out[k] = nearest * 100.0
+    return out
+
+
+class UrdfKinematics:
+    """Forward kinematics of a URDF with yourdfpy (its own scene graph; no Pinocchio)."""
+
+    def __init__(self, urdf_path: str) -> None:
+        import yourdfpy
+
+        self.urdf = yourdfpy.URDF.load(
+            urdf_path,
+            build_scene_graph=True,
+            load_meshes=False,
+            build_collision_scene_graph=False,
+            load_collision_meshes=False,
+        )
+        self.base = self.urdf.base_link
+
+    def pose(self, q: np.ndarray, link: str) -> np.ndarray:
+        """World (root-link) pose of ``link`` at ``q`` (actuated joints in URDF order), 4x4."""
+        self.urdf.update_cfg(np.asarray(q, dtype=float))
+        return np.array(self.urdf.get_transform(link, self.base))
 
 
 def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -53,3 +53,9 @@ def test_every_error_derives_from_oscar_error() -> None:
         obj = getattr(errors, name)
         if isinstance(obj, type):
             assert issubclass(obj, errors.OscarError)
+
+
+def test_package_ships_its_type_information() -> None:
+    from importlib import resources
+
+    assert resources.files("oscar_kit").joinpath("py.typed").is_file()

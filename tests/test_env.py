@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import oscar_kit.env  # noqa: F401  (registers the environment)
+import oscar_kit as ok
+import oscar_kit.env  # registers the environment
 from oscar_kit.errors import (
     ControllerError,
     InvalidArgument,
@@ -15,6 +16,8 @@ from oscar_kit.errors import (
     InvalidTarget,
     UnknownName,
 )
+
+from .reference import UrdfKinematics, sensor_readings_cm
 
 
 @pytest.fixture(scope="module")
@@ -71,12 +74,44 @@ def test_truncated_at_40_moves_and_terminated_on_stop(env) -> None:
     assert terminated and not truncated and info["outcome"] == "stopped" and reward == 0.0
 
 
+def _expected_observation(fk: UrdfKinematics, q, target, placement) -> np.ndarray:
+    """The paper's 9 inputs from first principles: target - hand [cm] along the end-effector
+    camera's axes (yourdfpy's pose of the camera frame: its rotation's columns are the camera
+    axes in the world), each capped to +-10 cm, then the six sensors (tests/reference.py)."""
+    hand = fk.pose(q, "hand")[:3, 3]
+    camera_axes = fk.pose(q, "camera")[:3, :3]
+    offset_cm = np.clip(100.0 * camera_axes.T @ (target - hand), -10.0, 10.0)
+    scene = ok.paper_scene(placement)
+    boxes = [(o.pose, o.extents) for o in scene.obstacles]
+    return np.concatenate([offset_cm, sensor_readings_cm(hand, boxes, scene.floor)])
+
+
 def test_observation_is_the_papers_input(env) -> None:
-    obs, info = env.reset(seed=4, options={"split": "test"})
-    task = env._task
-    expected = task.observe(info["q"], env._target, 0).vector
-    np.testing.assert_allclose(obs, expected.astype(np.float32))
-    assert np.all(np.abs(obs[:3]) <= 10.0) and np.all((obs[3:] >= 0) & (obs[3:] <= 10.0))
+    fk = UrdfKinematics(str(ok.default_urdf_path()))
+    targets = ok.paper_targets()
+    primary = ok.load_pretrained("primary", "hand")  # drives the hand close to the targets
+    uncapped = sensed = steps = 0
+    for seed in range(8):
+        split = ("train", "test")[seed % 2]
+        obs, info = env.reset(seed=seed, options={"split": split})
+        target = getattr(targets, split)[info["target_index"]]
+        done = False
+        while True:
+            expected = _expected_observation(fk, info["q"], target, info["placement"])
+            assert obs.dtype == np.float32 and obs.shape == (9,)
+            np.testing.assert_allclose(obs, expected, rtol=1e-6, atol=1e-6)  # float32 rounding
+            assert np.all(np.abs(obs[:3]) <= 10.0) and np.all((obs[3:] >= 0) & (obs[3:] <= 10.0))
+            uncapped += int(np.sum(np.abs(expected[:3]) < 9.9))
+            sensed += int(np.sum(expected[3:] < 10.0))
+            steps += 1
+            if done:
+                break
+            action = primary.outputs(obs).astype(np.float32)
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+    # The camera rotation is visible only in components below the cap: many occur, and the
+    # sensors see something often enough to be checked too.
+    assert uncapped >= 100 and sensed >= 15 and steps >= 100, (uncapped, sensed, steps)
 
 
 def test_bad_reset_and_step(env) -> None:

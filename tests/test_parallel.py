@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from oscar_kit.evolution import EvolutionConfig, EvolutionRun
+from oscar_kit.reach import ReachRules
 from oscar_kit.rollout import BatchedBackend, ProcessBackend, TrialBatch, moving_networks
 from oscar_kit.rollout.workloads import protocol_batch
 from oscar_kit.sane import SANEParams
@@ -108,7 +109,9 @@ def test_secondary_when_no_primary_hands_over(robot) -> None:
     w_out = np.zeros((7, 16))
     w_out[2, :], w_out[3, :], w_out[6, :] = 10.0, 10.0, -10.0
     with ProcessBackend(robot, workers=2) as backend:
-        both = run_secondary(backend, (w_in, w_out), w_in, w_out, trials, mode="full_arm")
+        both = run_secondary(
+            backend, (w_in, w_out), w_in, w_out, trials, ReachRules.secondary("full_arm")
+        )
     assert not both.handed_over.any()
     assert np.all(both.secondary.score == 0.0)
 

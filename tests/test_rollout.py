@@ -28,13 +28,11 @@ import oscar_kit as ok
 from oscar_kit.controller import TwoStageController
 from oscar_kit.errors import InvalidArgument, InvalidConfiguration, UnknownMode, UnknownName
 from oscar_kit.network import ControllerNetwork, decode_neurons
+from oscar_kit.reach import ReachRules
 from oscar_kit.rollout import (
     BACKENDS,
-    BatchContacts,
     BatchedBackend,
     BatchResult,
-    BatchSensors,
-    ChainKinematics,
     SerialBackend,
     TrialBatch,
     make_backend,
@@ -43,32 +41,50 @@ from oscar_kit.rollout import (
     random_networks,
     run_secondary,
 )
-from oscar_kit.rollout.geometry import (
+from oscar_kit.task import OUTCOMES
+from oscar_kit.world.contacts import BatchContacts
+from oscar_kit.world.geometry import (
     capsule_box_separated,
     point_segment_distance,
     segment_distance,
     to_box_frame,
 )
-from oscar_kit.rollout.kinematics import pinocchio_joint_transforms
-from oscar_kit.task import OUTCOMES
+from oscar_kit.world.kinematics import ChainKinematics, pinocchio_joint_transforms
+from oscar_kit.world.sensors import BatchSensors
 
 ROLLOUT_MODULES = [
     "oscar_kit.rollout",
-    "oscar_kit.rollout.arrays",
+    "oscar_kit.world.arrays",
     "oscar_kit.rollout.base",
     "oscar_kit.rollout.batched",
     "oscar_kit.rollout.bench",
-    "oscar_kit.rollout.contacts",
-    "oscar_kit.rollout.geometry",
-    "oscar_kit.rollout.kinematics",
-    "oscar_kit.rollout.moves",
+    "oscar_kit.world.contacts",
+    "oscar_kit.world.geometry",
+    "oscar_kit.world.kinematics",
+    "oscar_kit.world.motion",
     "oscar_kit.rollout.mujoco_reference",
     "oscar_kit.rollout.registry",
     "oscar_kit.rollout.secondary",
-    "oscar_kit.rollout.sensors",
+    "oscar_kit.world.sensors",
     "oscar_kit.rollout.serial",
     "oscar_kit.rollout.workloads",
+    "oscar_kit.world",
+    "oscar_kit.world.model",
+    "oscar_kit.reach",
+    "oscar_kit.reach.engine",
+    "oscar_kit.reach.episode",
+    "oscar_kit.reach.results",
+    "oscar_kit.reach.rules",
 ]
+
+
+def test_moved_names_warn_and_resolve() -> None:
+    import oscar_kit.rollout as rollout
+
+    with pytest.warns(DeprecationWarning, match="oscar_kit.world.contacts"):
+        assert rollout.BatchContacts is BatchContacts
+    with pytest.raises(AttributeError):
+        rollout.NoSuchName  # noqa: B018
 
 
 @pytest.fixture(scope="module")
@@ -322,8 +338,10 @@ def test_secondary_stage(
     primary = ControllerNetwork.from_matrices(w_in[0], w_out[0])
     s_in, s_out = random_networks(rng, len(sub))
     for mode in ok.MODES:
-        want = run_secondary(serial, primary, s_in, s_out, sub, mode=mode)
-        got = run_secondary(batched, (w_in[0], w_out[0]), s_in, s_out, sub, mode=mode)
+        want = run_secondary(serial, primary, s_in, s_out, sub, ReachRules.secondary(mode))
+        got = run_secondary(
+            batched, (w_in[0], w_out[0]), s_in, s_out, sub, ReachRules.secondary(mode)
+        )
         assert_identical(got.primary, want.primary)
         assert_identical(got.secondary, want.secondary)
         assert np.array_equal(got.handed_over, want.handed_over)
@@ -342,7 +360,9 @@ def test_secondary_stage(
             got.secondary.start_distance_cm[started], got.primary.final_distance_cm[started]
         )
         # As the evolution's TrialRunner: the secondary also runs after a refused move.
-        always = run_secondary(batched, primary, s_in, s_out, sub, mode=mode, handover="always")
+        always = run_secondary(
+            batched, primary, s_in, s_out, sub, ReachRules.secondary(mode), handover="always"
+        )
         assert always.handed_over.all()
         assert_identical(always.secondary.take(started), got.secondary.take(started))
         refused = np.flatnonzero(~started)
@@ -351,7 +371,7 @@ def test_secondary_stage(
         )
         assert_identical(always.secondary.take(refused), again)
     with pytest.raises(UnknownName, match="always"):
-        run_secondary(batched, primary, s_in, s_out, sub, mode="hand", handover="never")  # type: ignore[arg-type]
+        run_secondary(batched, primary, s_in, s_out, sub, handover="never")  # type: ignore[arg-type]
 
 
 # ---------------------------------------------------------------------------- independence
@@ -537,12 +557,11 @@ def test_custom_scenes_equal_serial(robot: ok.Oscar6, mode: str) -> None:
 
 def test_move_bounds_hold(robot: ok.Oscar6, rng: np.random.Generator) -> None:
     """No point of a body travels farther than the bound the broad phase inflates it by."""
-    from oscar_kit.rollout.moves import MoveChecker
+    from oscar_kit.world.motion import MoveChecker
 
     scene = ok.paper_scene(0)
     contacts = BatchContacts(robot, [scene], "full_arm")
-    task = ok.ReachTask(robot, scene, "full_arm", checker=contacts.checkers[0])
-    mover = MoveChecker(contacts, task)
+    mover = MoveChecker(contacts)
     n, steps = 200, 64
     q0 = rng.uniform(robot.lower, robot.upper, size=(n, robot.nq))
     dq = np.zeros_like(q0)
@@ -578,7 +597,7 @@ def test_move_bounds_hold(robot: ok.Oscar6, rng: np.random.Generator) -> None:
 
 
 def test_short_axis_reductions(rng: np.random.Generator) -> None:
-    from oscar_kit.rollout import arrays
+    from oscar_kit.world import arrays
 
     a = rng.normal(size=(50, 4, 3))
     assert np.array_equal(arrays.max3(a), a.max(axis=-1))

@@ -1,4 +1,5 @@
-"""Proximity sensors: closed-form cases and trimesh's triangle ray casting as reference."""
+"""Proximity sensors: closed-form cases, trimesh's triangle ray casting, and through the arm
+yourdfpy kinematics with face-by-face ray casting (tests/reference.py) as references."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from oscar_kit.errors import InvalidArgument
 from oscar_kit.sensors import SENSOR_DIRECTIONS, ProximitySensors
 
 from .conftest import random_configurations
+from .reference import UrdfKinematics, point_box_distance, sensor_readings_cm
 
 
 def _trimesh_reference_cm(scene: ok.Scene, p: np.ndarray, radius: float = 0.05) -> np.ndarray:
@@ -85,11 +87,60 @@ def test_matches_trimesh_ray_casting(robot, placement) -> None:
         np.testing.assert_allclose(ours, _trimesh_reference_cm(scene, p), atol=1e-7)
         seen += int(np.any(ours < 10.0))
     assert seen > 100
-    # And through the arm: proximity_cm(q) is the sensors at the hand.
-    for q in random_configurations(robot, rng, 50, all_joints=False):
-        np.testing.assert_array_equal(
-            checker.proximity_cm(q), checker.sensors.read_cm(robot.hand_position(q))
-        )
+
+
+@pytest.fixture(scope="module")
+def urdf_fk() -> UrdfKinematics:
+    return UrdfKinematics(str(ok.default_urdf_path()))
+
+
+def _configurations_near(robot, box: ok.Obstacle, rng: np.random.Generator) -> np.ndarray:
+    """Random arm configurations, most with the hand within sensor reach of the box or floor.
+
+    Pinocchio's hand position only chooses the samples; the expected readings come from the
+    reference kinematics of each chosen ``q``.
+    """
+    q = random_configurations(robot, rng, 4000)
+    q[::2, 3:] = 0.0  # half with the wrist still, as in the task
+    hand = np.array([robot.hand_position(x) for x in q])
+    d_box = point_box_distance(hand, box.pose, box.extents)
+    z = hand[:, 2]
+    groups = [
+        ((d_box > 0.0) & (d_box < 0.15), 60),  # near the box
+        (d_box == 0.0, 3),  # centre inside the box
+        ((z > 0.05) & (z < 0.15), 30),  # the below sensor within range of the floor
+        (z <= 0.0, 3),  # centre below the floor
+        ((d_box > 0.15) & (z > 0.15), 15),  # clear
+    ]
+    return np.concatenate([q[mask][:n] for mask, n in groups])
+
+
+def test_proximity_through_the_arm_matches_independent_reference(robot, urdf_fk) -> None:
+    # Expected: yourdfpy's forward kinematics of the hand link, then face-by-face ray casting
+    # against the box and the floor (tests/reference.py); never the sensors' own code.
+    assert robot.hand_frame == "hand"
+    hits = np.zeros(6, dtype=int)  # per sensor: rays that see the box or floor within range
+    inside = clear = 0
+    for placement in range(ok.N_PAPER_PLACEMENTS):
+        rng = np.random.default_rng(100 + placement)
+        scene = ok.paper_scene(placement)
+        checker = ok.CollisionChecker(robot, scene, mode="hand")
+        assert checker.hand_radius_m == 0.05
+        boxes = [(o.pose, o.extents) for o in scene.obstacles]
+        for q in _configurations_near(robot, scene.obstacles[0], rng):
+            hand = urdf_fk.pose(q, "hand")[:3, 3]
+            want = sensor_readings_cm(hand, boxes, scene.floor, checker.hand_radius_m)
+            got = checker.proximity_cm(q)
+            np.testing.assert_allclose(
+                got, want, rtol=0.0, atol=1e-7, err_msg=f"placement {placement}, q = {q.tolist()}"
+            )
+            assert np.all(got[want == 10.0] == 10.0)  # clear sensors read exactly the range
+            hits += (want > 0.0) & (want < 10.0)
+            inside += int(np.sum(want == 0.0))
+            clear += int(np.sum(want == 10.0))
+    # Every sensor sees something in range many times, and origins inside solids and clear
+    # rays occur too, so the comparison is not vacuous.
+    assert np.all(hits >= 20) and inside >= 100 and clear >= 1000, (hits, inside, clear)
 
 
 def test_general_mesh_obstacle_matches_sphere_geometry() -> None:

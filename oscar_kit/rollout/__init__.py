@@ -1,10 +1,20 @@
-"""Rollout back-ends: many reach-task trials at once, serially or in lock-step numpy.
+"""Rollout back-ends: many reach-task trials at once, one by one, in lock-step or on workers.
 
-Every back-end implements :class:`RolloutBackend` (network weight matrices and a
-:class:`TrialBatch` in, a :class:`BatchResult` out) and returns the serial rollout's results
-(design §5, :meth:`oscar_kit.ReachTask.rollout`). :class:`BatchedBackend` is the fast one;
-:func:`run_secondary` runs the secondary stage of design §6 on either.
+Every back-end implements :class:`RolloutBackend` (network weight matrices, a
+:class:`TrialBatch` and the trial rules in, a :class:`BatchResult` out) and returns the same
+results, trial by trial: each runs the one move loop of :mod:`oscar_kit.reach.engine`.
+:class:`BatchedBackend` is the fast one; :func:`run_secondary` runs the secondary stage of
+design §6 on any of them.
+
+The batched world (kinematics, contacts, sensors, the move rule) lives in :mod:`oscar_kit.world`;
+its names are still importable from here, with a :class:`DeprecationWarning`.
 """
+
+from __future__ import annotations
+
+import importlib
+import warnings
+from typing import Any
 
 from oscar_kit.rollout.base import (
     CODE_COLLISION,
@@ -18,15 +28,33 @@ from oscar_kit.rollout.base import (
     check_networks,
 )
 from oscar_kit.rollout.batched import BatchedBackend
-from oscar_kit.rollout.contacts import BatchContacts, BodyPoses
-from oscar_kit.rollout.kinematics import ChainKinematics, Pose
-from oscar_kit.rollout.moves import MoveChecker
 from oscar_kit.rollout.parallel import ProcessBackend, RayBackend, WorkerSpec
 from oscar_kit.rollout.registry import BACKENDS, make_backend
 from oscar_kit.rollout.secondary import SecondaryResult, handoff, run_secondary
-from oscar_kit.rollout.sensors import BatchSensors
 from oscar_kit.rollout.serial import MatrixController, SerialBackend
 from oscar_kit.rollout.workloads import moving_networks, protocol_batch, random_networks
+
+#: Names that moved to :mod:`oscar_kit.world`, and their new modules.
+_MOVED = {
+    "BatchContacts": "oscar_kit.world.contacts",
+    "BodyPoses": "oscar_kit.world.contacts",
+    "ChainKinematics": "oscar_kit.world.kinematics",
+    "Pose": "oscar_kit.world.kinematics",
+    "MoveChecker": "oscar_kit.world.motion",
+    "BatchSensors": "oscar_kit.world.sensors",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _MOVED:
+        warnings.warn(
+            f"oscar_kit.rollout.{name} moved to {_MOVED[name]}.{name}; import it from there",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return getattr(importlib.import_module(_MOVED[name]), name)
+    raise AttributeError(f"module 'oscar_kit.rollout' has no attribute {name!r}")
+
 
 __all__ = [
     "BACKENDS",
@@ -34,15 +62,9 @@ __all__ = [
     "CODE_ILLEGAL",
     "CODE_MAX_MOVES",
     "CODE_STOPPED",
-    "BatchContacts",
     "BatchResult",
-    "BatchSensors",
     "BatchedBackend",
-    "BodyPoses",
-    "ChainKinematics",
     "MatrixController",
-    "MoveChecker",
-    "Pose",
     "ProcessBackend",
     "RayBackend",
     "RolloutBackend",

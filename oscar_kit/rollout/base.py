@@ -13,61 +13,34 @@ of shape (16, 9) / (7, 16) is used for every trial.
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.collision import Mode, check_mode
 from oscar_kit.controller import N_INPUTS
 from oscar_kit.errors import InvalidArgument
 from oscar_kit.evaluation import Trial
 from oscar_kit.network import N_HIDDEN, N_OUTPUTS
-from oscar_kit.task import (
-    DEFAULT_JOINT_LIMITS,
-    MAX_MOVES,
-    OUTCOMES,
-    JointLimitRule,
-    Outcome,
-    check_joint_limits,
+from oscar_kit.reach.results import BatchResult, Index, positions, readonly
+from oscar_kit.reach.rules import (
+    CODE_COLLISION,
+    CODE_ILLEGAL,
+    CODE_MAX_MOVES,
+    CODE_STOPPED,
+    ReachRules,
+    as_rules,
 )
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-#: Outcome codes of :attr:`BatchResult.outcome`: indices into :data:`oscar_kit.task.OUTCOMES`.
-CODE_STOPPED = OUTCOMES.index("stopped")
-CODE_ILLEGAL = OUTCOMES.index("illegal")
-CODE_COLLISION = OUTCOMES.index("collision")
-CODE_MAX_MOVES = OUTCOMES.index("max_moves")
-
-
-#: A selection of trials: integer positions, a boolean mask or a slice.
-Index = slice | npt.ArrayLike
-
-
-def _positions(indices: Index, n: int) -> IntArray:
-    """Integer positions of a selection of ``n`` items."""
-    if isinstance(indices, slice):
-        return np.arange(n)[indices]
-    arr = np.asarray(indices)
-    if arr.dtype == np.bool_:
-        if arr.shape != (n,):
-            raise InvalidArgument(f"a boolean selection must have shape ({n},), got {arr.shape}")
-        return np.flatnonzero(arr)
-    if arr.size and not np.issubdtype(arr.dtype, np.integer):
-        raise InvalidArgument(f"indices must be integers, a boolean mask or a slice, got {arr!r}")
-    return np.arange(n)[arr.astype(np.int64).reshape(-1)]
-
-
-def _readonly(a: npt.NDArray[np.generic]) -> npt.NDArray[np.generic]:
-    a = np.array(a)
-    a.setflags(write=False)
-    return a
+#: The settings of one :meth:`RolloutBackend.run` call: the trial rules (the name before the
+#: rules became one value of the reach layer).
+RunSettings = ReachRules
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,9 +79,9 @@ class TrialBatch:
             raise InvalidArgument(f"target must have shape ({b}, 3) [m], got {target.shape}")
         if not (np.all(np.isfinite(start_q)) and np.all(np.isfinite(target))):
             raise InvalidArgument("start_q and target must be finite")
-        object.__setattr__(self, "placement", _readonly(placement.astype(np.int64)))
-        object.__setattr__(self, "start_q", _readonly(start_q))
-        object.__setattr__(self, "target", _readonly(target))
+        object.__setattr__(self, "placement", readonly(placement.astype(np.int64)))
+        object.__setattr__(self, "start_q", readonly(start_q))
+        object.__setattr__(self, "target", readonly(target))
 
     def __len__(self) -> int:
         return len(self.placement)
@@ -137,7 +110,7 @@ class TrialBatch:
 
     def take(self, indices: Index) -> TrialBatch:
         """The trials at ``indices`` (integer indices, a boolean mask or a slice)."""
-        idx = _positions(indices, len(self))
+        idx = positions(indices, len(self))
         return TrialBatch(self.placement[idx], self.start_q[idx], self.target[idx])
 
     def repeat(self, times: int) -> TrialBatch:
@@ -151,112 +124,6 @@ class TrialBatch:
     def with_start(self, start_q: npt.ArrayLike) -> TrialBatch:
         """The same trials started from ``start_q`` (B, nq) [rad]."""
         return TrialBatch(self.placement, np.asarray(start_q, dtype=np.float64), self.target)
-
-
-@dataclass(frozen=True, eq=False)
-class BatchResult:
-    """The end of B trials, in trial order.
-
-    Attributes:
-        outcome: Index into :data:`oscar_kit.task.OUTCOMES` (``"stopped"``, ``"illegal"``,
-            ``"collision"``, ``"max_moves"``), shape (B,).
-        score: ``(d_start - d_final) / d_start`` (0 when the hand starts on the target), (B,).
-        final_distance_cm: Hand-to-target distance at the end [cm], (B,).
-        start_distance_cm: Hand-to-target distance at the start [cm], (B,).
-        moves: Moves made, (B,).
-        final_q: The last legal configuration [rad], (B, nq).
-    """
-
-    outcome: IntArray
-    score: FloatArray
-    final_distance_cm: FloatArray
-    start_distance_cm: FloatArray
-    moves: IntArray
-    final_q: FloatArray
-    outcome_labels: ClassVar[tuple[Outcome, ...]] = OUTCOMES
-
-    def __post_init__(self) -> None:
-        for name in ("outcome", "score", "final_distance_cm", "start_distance_cm", "moves"):
-            object.__setattr__(self, name, _readonly(getattr(self, name)))
-        object.__setattr__(self, "final_q", _readonly(self.final_q))
-
-    def __len__(self) -> int:
-        return len(self.outcome)
-
-    def outcome_names(self) -> tuple[Outcome, ...]:
-        """The outcome of each trial by name."""
-        return tuple(OUTCOMES[int(i)] for i in self.outcome)
-
-    def counts(self) -> dict[str, int]:
-        """Number of trials per outcome (every outcome listed)."""
-        return {o: int(np.sum(self.outcome == i)) for i, o in enumerate(OUTCOMES)}
-
-    def take(self, indices: Index) -> BatchResult:
-        """The results at ``indices`` (integer indices, a boolean mask or a slice)."""
-        idx = _positions(indices, len(self))
-        return BatchResult(
-            self.outcome[idx],
-            self.score[idx],
-            self.final_distance_cm[idx],
-            self.start_distance_cm[idx],
-            self.moves[idx],
-            self.final_q[idx],
-        )
-
-    @classmethod
-    def concatenate(cls, results: Sequence[BatchResult]) -> BatchResult:
-        """One result of all trials of ``results``, in order."""
-        if not results:
-            raise InvalidArgument("concatenate needs at least one result")
-        return cls(
-            *(
-                np.concatenate([getattr(r, f) for r in results])
-                for f in (
-                    "outcome",
-                    "score",
-                    "final_distance_cm",
-                    "start_distance_cm",
-                    "moves",
-                    "final_q",
-                )
-            )
-        )
-
-
-@dataclass(frozen=True)
-class RunSettings:
-    """Validated settings of one :meth:`RolloutBackend.run` call.
-
-    Attributes:
-        mode: Collision mode.
-        step_limit_deg: Largest step of a controlled joint per move [deg].
-        max_moves: Largest number of moves per trial.
-        joint_limits: ``"end"`` (design §3) or ``"saturate"`` (see :mod:`oscar_kit.task`).
-    """
-
-    mode: Mode
-    step_limit_deg: float
-    max_moves: int = field(default=MAX_MOVES)
-    joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS
-
-    @classmethod
-    def check(
-        cls,
-        mode: str,
-        step_limit_deg: float,
-        max_moves: int,
-        joint_limits: str = DEFAULT_JOINT_LIMITS,
-    ) -> RunSettings:
-        """Validate the settings, raising with what is valid."""
-        checked = check_mode(mode)
-        if isinstance(max_moves, bool) or not isinstance(max_moves, int | np.integer):
-            raise InvalidArgument(f"max_moves must be a positive integer, got {max_moves!r}")
-        if max_moves < 1:
-            raise InvalidArgument(f"max_moves must be a positive integer, got {max_moves!r}")
-        limit = float(step_limit_deg)
-        if not (math.isfinite(limit) and limit > 0.0):
-            raise InvalidArgument(f"step_limit_deg must be > 0 [deg], got {step_limit_deg!r}")
-        return cls(checked, limit, int(max_moves), check_joint_limits(joint_limits))
 
 
 def check_networks(
@@ -302,34 +169,44 @@ class RolloutBackend(ABC):
         self.close()
 
     @abstractmethod
-    def run(
-        self,
-        w_in: npt.ArrayLike,
-        w_out: npt.ArrayLike,
-        trials: TrialBatch,
-        *,
-        mode: Mode,
-        step_limit_deg: float,
-        max_moves: int = MAX_MOVES,
-        joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS,
+    def run_rules(
+        self, w_in: npt.ArrayLike, w_out: npt.ArrayLike, trials: TrialBatch, rules: ReachRules
     ) -> BatchResult:
-        """Run network *i* on trial *i* for every trial of ``trials``.
+        """Run network *i* on trial *i* for every trial of ``trials`` under ``rules``.
 
         Args:
             w_in: Input-to-hidden weights, (B, 16, 9), or (16, 9) for one network on every
                 trial.
             w_out: Hidden-to-output weights, (B, 7, 16) or (7, 16).
             trials: The trials.
-            mode: Collision mode, ``"hand"`` or ``"full_arm"``.
-            step_limit_deg: Step limit of the stage [deg] (5 primary, 1 secondary).
-            max_moves: Moves per trial.
-            joint_limits: ``"end"``: a move past a joint limit is illegal (design §3);
-                ``"saturate"``: joints stop at their limits (diagnostic).
+            rules: The trial rules (mode, stage step limit, moves, joint-limit rule).
 
         Raises:
-            InvalidArgument: Malformed weights, trials or settings.
+            InvalidArgument: Malformed weights or trials.
             InvalidConfiguration: A start configuration is out of limits or in contact.
         """
+
+    def run(
+        self,
+        w_in: npt.ArrayLike,
+        w_out: npt.ArrayLike,
+        trials: TrialBatch,
+        rules: ReachRules | None = None,
+        *,
+        mode: str | None = None,
+        step_limit_deg: float | None = None,
+        max_moves: int | None = None,
+        joint_limits: str | None = None,
+    ) -> BatchResult:
+        """Run network *i* on trial *i* for every trial of ``trials``.
+
+        The rules are one :class:`~oscar_kit.reach.rules.ReachRules` value (the primary
+        hand-mode rules if omitted); the keywords change single settings of it (``mode``,
+        ``step_limit_deg``, ``max_moves``, ``joint_limits``), as the signature before the rules
+        became one value took them.
+        """
+        checked = as_rules(rules, mode, step_limit_deg, max_moves, joint_limits)
+        return self.run_rules(w_in, w_out, trials, checked)
 
 
 __all__ = [

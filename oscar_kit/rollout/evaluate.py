@@ -19,14 +19,15 @@ import time
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.collision import Mode, check_mode
+from oscar_kit.collision import Mode
 from oscar_kit.evaluation import Report, protocol_trials, summarize_arrays
 from oscar_kit.network import ControllerNetwork
+from oscar_kit.reach.results import scores
+from oscar_kit.reach.rules import OUTCOMES, JointLimitRule, ReachRules, replay_rules
 from oscar_kit.robot import Oscar6
 from oscar_kit.rollout.base import CODE_MAX_MOVES, CODE_STOPPED, RolloutBackend, TrialBatch
 from oscar_kit.rollout.batched import BatchedBackend
 from oscar_kit.rollout.secondary import SecondaryResult, run_secondary
-from oscar_kit.task import MAX_MOVES, OUTCOMES, JointLimitRule, replay_rule
 
 
 def _two_stage(
@@ -34,23 +35,20 @@ def _two_stage(
     primary: ControllerNetwork,
     secondary: ControllerNetwork,
     batch: TrialBatch,
-    mode: Mode,
-    max_moves: int,
-    joint_limits: JointLimitRule,
+    rules: ReachRules,
 ) -> SecondaryResult:
-    """The primary, then the secondary where it stopped or made its moves (each ``max_moves``),
-    as :class:`~oscar_kit.controller.TwoStageController` runs them."""
+    """The primary under ``rules``, then the secondary where it stopped or made its moves (the
+    same rules at the secondary's step limit), as
+    :class:`~oscar_kit.controller.TwoStageController` runs them."""
     return run_secondary(
         backend,
         primary,
         secondary.w_in,
         secondary.w_out,
         batch,
-        mode=mode,
-        max_moves=max_moves,
-        primary_max_moves=max_moves,
+        rules.replace(step_limit_deg=secondary.step_limit_deg),
+        primary_rules=rules,
         handover="stopped",
-        joint_limits=joint_limits,
     )
 
 
@@ -58,53 +56,42 @@ def evaluate_networks(
     primary: ControllerNetwork,
     secondary: ControllerNetwork | None = None,
     *,
-    mode: Mode = "hand",
+    mode: Mode | None = None,
     seed: int = 0,
     robot: Oscar6 | None = None,
     backend: RolloutBackend | None = None,
-    max_moves: int = MAX_MOVES,
+    max_moves: int | None = None,
     targets: npt.ArrayLike | None = None,
     joint_limits: JointLimitRule | None = None,
+    rules: ReachRules | None = None,
 ) -> Report:
     """The test protocol for a network (or a primary then a secondary) on ``backend``.
 
     ``targets`` [m], shape (n, 3), replaces the 50 test targets (as in
     :func:`~oscar_kit.evaluation.protocol_trials`), e.g. for a validation protocol on training
-    targets. ``joint_limits`` is the task's joint-limit rule (:mod:`oscar_kit.task`); if omitted,
-    the one the primary network was evolved under (:func:`oscar_kit.task.replay_rule`).
+    targets. The rules are the primary's recorded ones (:attr:`ControllerNetwork.rules`) unless
+    ``rules`` is given; ``mode``, ``max_moves`` and ``joint_limits`` change single settings.
     """
-    mode = check_mode(mode)
-    joint_limits = replay_rule(primary, joint_limits)
+    rules = replay_rules(primary, rules, mode, None, max_moves, joint_limits)
     started = time.perf_counter()
     robot = Oscar6() if robot is None else robot
     backend = BatchedBackend(robot) if backend is None else backend
     trials, skipped = protocol_trials(robot, seed, targets)
     batch = TrialBatch.from_trials(trials)
     if secondary is None:
-        result = backend.run(
-            primary.w_in,
-            primary.w_out,
-            batch,
-            mode=mode,
-            step_limit_deg=primary.step_limit_deg,
-            max_moves=max_moves,
-            joint_limits=joint_limits,
-        )
+        result = backend.run_rules(primary.w_in, primary.w_out, batch, rules)
         codes, moves, score = result.outcome, result.moves, result.score
         distance, name = result.final_distance_cm, primary.name
     else:
-        both = _two_stage(backend, primary, secondary, batch, mode, max_moves, joint_limits)
+        both = _two_stage(backend, primary, secondary, batch, rules)
         final = both.secondary
+        budget = 2 * rules.max_moves
         moves = both.primary.moves + np.where(both.handed_over, final.moves, 0)
         # evaluate() runs the pair in one task of 2 * max_moves moves: a secondary that spends
         # its budget before the task's limit is halted by the controller ("stopped").
-        halted = both.handed_over & (final.outcome == CODE_MAX_MOVES) & (moves < 2 * max_moves)
+        halted = both.handed_over & (final.outcome == CODE_MAX_MOVES) & (moves < budget)
         codes = np.where(halted, CODE_STOPPED, final.outcome)
-        start_m = both.primary.start_distance_cm / 100.0
-        final_m = final.final_distance_cm / 100.0
-        score = np.where(
-            start_m > 0, (start_m - final_m) / np.where(start_m > 0, start_m, 1.0), 0.0
-        )
+        score = scores(both.primary.start_distance_cm / 100.0, final.final_distance_cm / 100.0)
         distance, name = final.final_distance_cm, "primary+secondary"
     return summarize_arrays(
         final_distance_cm=distance,
@@ -113,11 +100,11 @@ def evaluate_networks(
         score=score,
         placement=[t.placement for t in trials],
         controller=name,
-        mode=mode,
+        mode=rules.mode,
         seed=seed,
         skipped=skipped,
         wall_time_s=time.perf_counter() - started,
-        joint_limits=joint_limits,
+        joint_limits=rules.joint_limits,
     )
 
 
@@ -125,28 +112,29 @@ def two_stage_precision(
     primary: ControllerNetwork,
     secondary: ControllerNetwork,
     *,
-    mode: Mode = "hand",
+    mode: Mode | None = None,
     seed: int = 0,
     robot: Oscar6 | None = None,
     backend: RolloutBackend | None = None,
-    max_moves: int = MAX_MOVES,
+    max_moves: int | None = None,
     targets: npt.ArrayLike | None = None,
     joint_limits: JointLimitRule | None = None,
+    rules: ReachRules | None = None,
 ) -> dict[str, float]:
     """How precisely the secondary finishes what the primary started, on the test protocol.
 
     Returns (distances in cm, shares in %): ``n_trials``; ``pct_primary_within_10cm`` (the
     primary alone); ``mean_final_distance_cm_where_primary_within_10cm``, the primary +
     secondary's mean final distance over the trials the primary alone ended within 10 cm (the
-    paper's ≈ 1 cm); and ``pct_within_1cm`` of all trials after both stages.
+    paper's ≈ 1 cm); and ``pct_within_1cm`` of all trials after both stages. The rules are
+    chosen as :func:`evaluate_networks` chooses them.
     """
-    mode = check_mode(mode)
-    joint_limits = replay_rule(primary, joint_limits)
+    rules = replay_rules(primary, rules, mode, None, max_moves, joint_limits)
     robot = Oscar6() if robot is None else robot
     backend = BatchedBackend(robot) if backend is None else backend
     trials, _ = protocol_trials(robot, seed, targets)
     batch = TrialBatch.from_trials(trials)
-    both = _two_stage(backend, primary, secondary, batch, mode, max_moves, joint_limits)
+    both = _two_stage(backend, primary, secondary, batch, rules)
     near = both.primary.final_distance_cm < 10.0
     final = both.secondary.final_distance_cm
     return {

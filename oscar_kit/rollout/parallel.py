@@ -32,13 +32,13 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.collision import Mode
 from oscar_kit.errors import DependencyNotInstalled, InvalidArgument, WorkerLost
+from oscar_kit.reach.results import BatchResult
+from oscar_kit.reach.rules import ReachRules
 from oscar_kit.robot import Oscar6
-from oscar_kit.rollout.base import BatchResult, RolloutBackend, TrialBatch, check_networks
+from oscar_kit.rollout.base import RolloutBackend, TrialBatch, check_networks
 from oscar_kit.rollout.batched import BatchedBackend
 from oscar_kit.scene import Scene
-from oscar_kit.task import DEFAULT_JOINT_LIMITS, MAX_MOVES, JointLimitRule
 
 
 @dataclass(frozen=True)
@@ -88,10 +88,10 @@ def _init_worker(spec: WorkerSpec, parent_pid: int) -> None:
 
 
 def _run_in_worker(args: tuple[Any, ...]) -> BatchResult:
-    w_in, w_out, trials, kwargs = args
+    w_in, w_out, trials, rules = args
     if _WORKER is None:
         raise InvalidArgument("worker process was not initialised")
-    return _WORKER.run(w_in, w_out, trials, **kwargs)
+    return _WORKER.run_rules(w_in, w_out, trials, rules)
 
 
 def _chunks(n: int, parts: int) -> list[np.ndarray]:
@@ -107,31 +107,15 @@ class _SplitBackend(RolloutBackend):
     def _map(self, jobs: list[tuple[Any, ...]]) -> list[BatchResult]:
         """Run the chunk jobs in order on the workers."""
 
-    def run(
-        self,
-        w_in: npt.ArrayLike,
-        w_out: npt.ArrayLike,
-        trials: TrialBatch,
-        *,
-        mode: Mode,
-        step_limit_deg: float,
-        max_moves: int = MAX_MOVES,
-        joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS,
+    def run_rules(
+        self, w_in: npt.ArrayLike, w_out: npt.ArrayLike, trials: TrialBatch, rules: ReachRules
     ) -> BatchResult:
         """Network *i* on trial *i* (or one network on all), split over the workers."""
         n = len(trials)
         wi, wo = check_networks(w_in, w_out, n)
-        kwargs = {
-            "mode": mode,
-            "step_limit_deg": step_limit_deg,
-            "max_moves": max_moves,
-            "joint_limits": joint_limits,
-        }
-        jobs = [
-            (wi[rows], wo[rows], trials.take(rows), kwargs) for rows in _chunks(n, self.workers)
-        ]
+        jobs = [(wi[rows], wo[rows], trials.take(rows), rules) for rows in _chunks(n, self.workers)]
         if not jobs:  # an empty batch (e.g. no trial reached the secondary): one empty job
-            jobs = [(wi, wo, trials, kwargs)]
+            jobs = [(wi, wo, trials, rules)]
         return BatchResult.concatenate(self._map(jobs))
 
 
@@ -278,8 +262,8 @@ class _RayWorker:
         return os.getpid()
 
     def run(self, job: tuple[Any, ...]) -> BatchResult:
-        w_in, w_out, trials, kwargs = job
-        return self.backend.run(w_in, w_out, trials, **kwargs)
+        w_in, w_out, trials, rules = job
+        return self.backend.run_rules(w_in, w_out, trials, rules)
 
 
 __all__ = ["ProcessBackend", "RayBackend", "WorkerSpec", "die_with_parent", "start_ray"]

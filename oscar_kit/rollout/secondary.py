@@ -23,10 +23,10 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.collision import Mode
-from oscar_kit.controller import PRIMARY_STEP_DEG, SECONDARY_STEP_DEG
+from oscar_kit.controller import PRIMARY_STEP_DEG
 from oscar_kit.errors import check_choice
 from oscar_kit.network import ControllerNetwork
+from oscar_kit.reach.rules import ReachRules
 from oscar_kit.rollout.base import (
     CODE_MAX_MOVES,
     CODE_STOPPED,
@@ -35,7 +35,6 @@ from oscar_kit.rollout.base import (
     TrialBatch,
     check_networks,
 )
-from oscar_kit.task import DEFAULT_JOINT_LIMITS, MAX_MOVES, JointLimitRule
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -72,18 +71,15 @@ def handoff(
     backend: RolloutBackend,
     primary: Network,
     trials: TrialBatch,
+    rules: ReachRules | None = None,
     *,
-    mode: Mode,
-    step_limit_deg: float = PRIMARY_STEP_DEG,
-    max_moves: int = MAX_MOVES,
     handover: Handover = "stopped",
-    joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS,
 ) -> tuple[BatchResult, TrialBatch, BoolArray]:
-    """Run the primary on every trial.
+    """Run the primary on every trial under ``rules`` (the primary hand-mode rules if omitted).
 
     Returns:
         The primary's result, the trials started where it ended, and whether the secondary
-        takes over on each (``"stopped"``: the primary stopped or made ``max_moves`` moves;
+        takes over on each (``"stopped"``: the primary stopped or made all its moves;
         ``"always"``: every trial).
 
     Raises:
@@ -91,15 +87,7 @@ def handoff(
     """
     check_choice("handover", handover, HANDOVERS)
     w_in, w_out = _matrices(primary)
-    result = backend.run(
-        w_in,
-        w_out,
-        trials,
-        mode=mode,
-        step_limit_deg=step_limit_deg,
-        max_moves=max_moves,
-        joint_limits=joint_limits,
-    )
+    result = backend.run_rules(w_in, w_out, trials, ReachRules() if rules is None else rules)
     over = (result.outcome == CODE_STOPPED) | (result.outcome == CODE_MAX_MOVES)
     if handover == "always":
         over = np.ones(len(trials), dtype=bool)
@@ -112,14 +100,10 @@ def run_secondary(
     w_in: npt.ArrayLike,
     w_out: npt.ArrayLike,
     trials: TrialBatch,
+    rules: ReachRules | None = None,
     *,
-    mode: Mode,
-    step_limit_deg: float = SECONDARY_STEP_DEG,
-    max_moves: int = MAX_MOVES,
-    primary_step_limit_deg: float = PRIMARY_STEP_DEG,
-    primary_max_moves: int = MAX_MOVES,
+    primary_rules: ReachRules | None = None,
     handover: Handover = "stopped",
-    joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS,
 ) -> SecondaryResult:
     """Run the fixed ``primary`` on each trial, then secondary network *i* from where it ended.
 
@@ -129,37 +113,20 @@ def run_secondary(
         w_in: Secondary input-to-hidden weights, (B, 16, 9) or (16, 9).
         w_out: Secondary hidden-to-output weights, (B, 7, 16) or (7, 16).
         trials: The trials.
-        mode: Collision mode of both stages.
-        step_limit_deg: Step limit of the secondary [deg].
-        max_moves: Moves of the secondary.
-        primary_step_limit_deg: Step limit of the primary [deg].
-        primary_max_moves: Moves of the primary.
+        rules: The secondary's rules (``ReachRules.secondary()``, hand mode, if omitted).
+        primary_rules: The primary's rules (``rules`` with the primary's 5° step limit if
+            omitted).
         handover: ``"stopped"`` (the secondary runs where the primary stopped or made all its
             moves) or ``"always"`` (also after a refused move); see the module docstring.
-        joint_limits: The joint-limit rule of both stages (:mod:`oscar_kit.task`).
     """
+    rules = ReachRules.secondary() if rules is None else rules
+    if primary_rules is None:
+        primary_rules = rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
     n = len(trials)
     wi, wo = check_networks(w_in, w_out, n)
-    first, starts, over = handoff(
-        backend,
-        primary,
-        trials,
-        mode=mode,
-        step_limit_deg=primary_step_limit_deg,
-        max_moves=primary_max_moves,
-        handover=handover,
-        joint_limits=joint_limits,
-    )
+    first, starts, over = handoff(backend, primary, trials, primary_rules, handover=handover)
     rows = np.flatnonzero(over)
-    part = backend.run(
-        wi[rows],
-        wo[rows],
-        starts.take(rows),
-        mode=mode,
-        step_limit_deg=step_limit_deg,
-        max_moves=max_moves,
-        joint_limits=joint_limits,
-    )
+    part = backend.run_rules(wi[rows], wo[rows], starts.take(rows), rules)
     # Trials the primary ended: that outcome, no secondary moves, score 0 from where it ended.
     outcome = np.array(first.outcome)
     score = np.zeros(n)

@@ -14,20 +14,15 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.collision import Mode
 from oscar_kit.controller import Action, Observation, decode_action
-from oscar_kit.network import STAGES, ControllerNetwork, forward
+from oscar_kit.network import ControllerNetwork, forward
+from oscar_kit.reach.results import BatchResult
+from oscar_kit.reach.rules import OUTCOMES, ReachRules
 from oscar_kit.robot import Oscar6
-from oscar_kit.rollout.base import (
-    BatchResult,
-    RolloutBackend,
-    RunSettings,
-    TrialBatch,
-    check_networks,
-)
-from oscar_kit.rollout.contacts import check_scene_index
+from oscar_kit.rollout.base import RolloutBackend, TrialBatch, check_networks
 from oscar_kit.scene import Scene, paper_scenes
-from oscar_kit.task import DEFAULT_JOINT_LIMITS, MAX_MOVES, OUTCOMES, JointLimitRule, ReachTask
+from oscar_kit.task import ReachTask
+from oscar_kit.world.contacts import check_scene_index
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -64,46 +59,23 @@ class SerialBackend(RolloutBackend):
     def __init__(self, robot: Oscar6 | None = None, scenes: Sequence[Scene] | None = None) -> None:
         self.robot = Oscar6() if robot is None else robot
         self.scenes = tuple(paper_scenes() if scenes is None else scenes)
-        self._tasks: dict[tuple[int, Mode, float, int, JointLimitRule], ReachTask] = {}
+        self._tasks: dict[tuple[int, ReachRules], ReachTask] = {}
 
-    def task(
-        self,
-        placement: int,
-        mode: Mode,
-        step_limit_deg: float,
-        max_moves: int,
-        joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS,
-    ) -> ReachTask:
-        """The (cached) task of one scene and settings."""
-        key = (placement, mode, step_limit_deg, max_moves, joint_limits)
+    def task(self, placement: int, rules: ReachRules) -> ReachTask:
+        """The (cached) task of one scene under ``rules``."""
+        key = (placement, rules)
         if key not in self._tasks:
-            self._tasks[key] = ReachTask(
-                self.robot,
-                self.scenes[placement],
-                mode,
-                max_moves,
-                step_limit_deg,
-                joint_limits=joint_limits,
-            )
+            self._tasks[key] = ReachTask(self.robot, self.scenes[placement], rules=rules)
         return self._tasks[key]
 
-    def run(
-        self,
-        w_in: npt.ArrayLike,
-        w_out: npt.ArrayLike,
-        trials: TrialBatch,
-        *,
-        mode: Mode,
-        step_limit_deg: float,
-        max_moves: int = MAX_MOVES,
-        joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS,
+    def run_rules(
+        self, w_in: npt.ArrayLike, w_out: npt.ArrayLike, trials: TrialBatch, rules: ReachRules
     ) -> BatchResult:
         """Run network *i* on trial *i*, one :meth:`ReachTask.rollout` each (see base)."""
-        settings = RunSettings.check(mode, step_limit_deg, max_moves, joint_limits)
         n = len(trials)
         wi, wo = check_networks(w_in, w_out, n)
         placement = check_scene_index(trials.placement, len(self.scenes))
-        stage = next((s for s, deg in STAGES.items() if deg == settings.step_limit_deg), None)
+        stage = rules.stage
         outcome = np.zeros(n, dtype=np.int64)
         score = np.zeros(n)
         final_cm = np.zeros(n)
@@ -111,18 +83,12 @@ class SerialBackend(RolloutBackend):
         moves = np.zeros(n, dtype=np.int64)
         final_q = np.zeros((n, self.robot.nq))
         for i in range(n):
-            task = self.task(
-                int(placement[i]),
-                settings.mode,
-                settings.step_limit_deg,
-                settings.max_moves,
-                settings.joint_limits,
-            )
+            task = self.task(int(placement[i]), rules)
             controller: ControllerNetwork | MatrixController
             if stage is not None:
                 controller = ControllerNetwork.from_matrices(wi[i], wo[i], stage)
             else:
-                controller = MatrixController(wi[i], wo[i], settings.step_limit_deg)
+                controller = MatrixController(wi[i], wo[i], rules.step_limit_deg)
             ep = task.rollout(controller, trials.start_q[i], trials.target[i])
             outcome[i] = OUTCOMES.index(ep.outcome)
             score[i] = ep.score

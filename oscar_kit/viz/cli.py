@@ -24,9 +24,10 @@ from typing import Any
 from oscar_kit.collision import check_mode
 from oscar_kit.controller import Action, Controller, Observation
 from oscar_kit.errors import FileFormatError, InvalidArgument, UnknownName
+from oscar_kit.reach.rules import check_joint_limits, replay_rules
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import paper_scene
-from oscar_kit.task import Episode, ReachTask, replay_rule
+from oscar_kit.task import Episode, ReachTask
 from oscar_kit.viz.episodes import (
     is_episode_file,
     load_episode,
@@ -63,6 +64,13 @@ def add_view_parser(subparsers: Any) -> argparse.ArgumentParser:
     view.add_argument("--target", type=int, default=0, help="test target index 0..49 (default 0)")
     view.add_argument("--seed", type=int, default=0, help="seed of the protocol's starts")
     view.add_argument("--mode", default="hand", help="collision mode: hand (paper) or full_arm")
+    view.add_argument(
+        "--joint-limits",
+        default=None,
+        metavar="RULE",
+        help="joint-limit rule, saturate or end (default: the rule a network was evolved "
+        "under, else saturate)",
+    )
     view.add_argument(
         "--compare",
         metavar="OTHER",
@@ -152,6 +160,7 @@ def cmd_view(args: argparse.Namespace) -> int:
             resolve_color(color)
     move_duration = _check_float("--move-duration", args.move_duration)
     mode = check_mode(args.mode)
+    joint_limits = None if args.joint_limits is None else check_joint_limits(args.joint_limits)
     if args.html is not None:
         from oscar_kit.files import check_output_file
 
@@ -173,6 +182,7 @@ def cmd_view(args: argparse.Namespace) -> int:
             seed=args.seed,
             mode=mode,
             robot=robot,
+            joint_limits=joint_limits,
         )
         episodes.append(first)
         labels.append(label)
@@ -184,13 +194,7 @@ def cmd_view(args: argparse.Namespace) -> int:
             scene = paper_scene(first.placement) if first.placement is not None else None
             if scene is None:
                 raise InvalidArgument("--compare with --episode needs an episode of a placement")
-            task = ReachTask(
-                robot,
-                scene,
-                first.mode,
-                step_limit_deg=_step_limit(other),
-                joint_limits=replay_rule(other),
-            )
+            task = ReachTask(robot, scene, rules=replay_rules(other, mode=first.mode))
             second = task.rollout(other, first.q[0], first.target)
         else:
             second = protocol_episode(
@@ -200,6 +204,7 @@ def cmd_view(args: argparse.Namespace) -> int:
                 seed=args.seed,
                 mode=mode,
                 robot=robot,
+                joint_limits=joint_limits,
             )
         episodes.append(second)
         labels.append(other_label)
@@ -238,12 +243,6 @@ def cmd_view(args: argparse.Namespace) -> int:
             print(f"serving {viewer.url} (press Ctrl-C to stop)", flush=True)
             _wait_until_interrupted()
     return 0
-
-
-def _step_limit(controller: object) -> float:
-    from oscar_kit.controller import PRIMARY_STEP_DEG
-
-    return float(getattr(controller, "step_limit_deg", PRIMARY_STEP_DEG))
 
 
 @contextlib.contextmanager

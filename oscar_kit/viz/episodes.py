@@ -12,7 +12,6 @@ metadata (e.g. the controller's label) as one JSON string. It is read with
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -20,8 +19,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.collision import MODES, Contact, Mode, check_mode
-from oscar_kit.controller import PRIMARY_STEP_DEG, Action, Controller, Observation
+from oscar_kit.collision import MODES, Contact, Mode
+from oscar_kit.controller import Action, Controller, Observation
 from oscar_kit.errors import (
     FileFormatError,
     InvalidArgument,
@@ -29,6 +28,7 @@ from oscar_kit.errors import (
     OscarError,
     RobotMismatch,
 )
+from oscar_kit.reach.rules import ReachRules, replay_rules
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import paper_scene
 from oscar_kit.targets import paper_targets
@@ -39,7 +39,6 @@ from oscar_kit.task import (
     JointLimitRule,
     ReachTask,
     check_joint_limits,
-    replay_rule,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -74,6 +73,7 @@ def save_episode(
         "robot_name": episode.robot_name,
         "step_limit_deg": float(episode.step_limit_deg),
         "joint_limits": episode.joint_limits,
+        "max_moves": int(episode.max_moves),
         "metadata": dict(metadata or {}),
     }
     try:
@@ -173,6 +173,7 @@ def load_episode(path: str | Path, robot: Oscar6 | None = None) -> Episode:
             step_limit_deg=float(meta["step_limit_deg"]),
             # Episode files written before the rule was recorded ran under "end".
             joint_limits=check_joint_limits(meta.get("joint_limits", "end")),
+            max_moves=int(meta.get("max_moves", MAX_MOVES)),
         )
     except OscarError:
         raise
@@ -229,26 +230,30 @@ def protocol_episode(
     placement: int,
     target_index: int,
     seed: int = 0,
-    mode: Mode = "hand",
+    mode: Mode | None = None,
     robot: Oscar6 | None = None,
-    max_moves: int = MAX_MOVES,
+    max_moves: int | None = None,
     joint_limits: JointLimitRule | None = None,
+    rules: ReachRules | None = None,
 ) -> Episode:
     """Run the test-protocol trial of one test target and placement.
 
     The start configuration is the one :func:`oscar_kit.evaluation.protocol_trials` draws for
     this (seed, target, placement), so the episode is the same as in ``evaluate(seed=seed)``.
+    The rules are chosen as :func:`oscar_kit.evaluate` chooses them: ``rules``, else the ones
+    the controller records (an evolved network's), else the defaults with the controller's
+    step limit; the keywords change single settings.
 
     Args:
-        controller: The controller (its ``step_limit_deg`` is used if it has one, else 5°).
+        controller: The controller.
         placement: Paper placement index, 0..11.
         target_index: Index into ``paper_targets().test``, 0..49.
         seed: Seed of the protocol's start configurations.
         mode: Collision mode, ``"hand"`` or ``"full_arm"``.
         robot: The arm (the default OSCAR-6 if omitted).
         max_moves: Moves per trial.
-        joint_limits: The joint-limit rule; if omitted, the one an evolved network records
-            (:func:`oscar_kit.task.replay_rule`).
+        joint_limits: The joint-limit rule.
+        rules: All the trial rules as one value.
 
     Raises:
         InvalidPlacement: ``placement`` not in 0..11.
@@ -257,7 +262,7 @@ def protocol_episode(
     """
     from oscar_kit.evaluation import protocol_trials
 
-    mode = check_mode(mode)
+    rules = replay_rules(controller, rules, mode, None, max_moves, joint_limits)
     robot = Oscar6() if robot is None else robot
     scene = paper_scene(placement)  # validates the placement
     k = int(placement)
@@ -275,12 +280,7 @@ def protocol_episode(
             f"so the protocol has no such trial; valid targets for placement {k}: {valid}"
         )
     trial = by_target[int(target_index)]
-    limit = float(getattr(controller, "step_limit_deg", PRIMARY_STEP_DEG))
-    if not (math.isfinite(limit) and limit > 0):
-        limit = PRIMARY_STEP_DEG
-    task = ReachTask(
-        robot, scene, mode, max_moves, limit, joint_limits=replay_rule(controller, joint_limits)
-    )
+    task = ReachTask(robot, scene, rules=rules)
     return task.rollout(controller, trial.start_q, trial.target)
 
 

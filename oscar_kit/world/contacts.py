@@ -5,19 +5,19 @@ a box, the floor and each other; calling python-fcl for every pair of every conf
 what makes the serial rollout slow. :class:`BatchContacts` keeps the serial semantics of
 :class:`oscar_kit.collision.CollisionChecker` exactly and changes only how much work is done:
 
-* body poses come from :class:`~oscar_kit.rollout.kinematics.ChainKinematics` (bit-identical to
+* body poses come from :class:`~oscar_kit.world.kinematics.ChainKinematics` (bit-identical to
   Pinocchio's), composed with the shape origin as ``CollisionChecker`` composes them;
 * the floor test is the checker's closed form (lowest point of the shape below z = 0),
   evaluated for all bodies at once with the same arithmetic;
 * obstacles and link pairs go through a conservative broad phase (capsules against oriented
-  boxes and against each other, :mod:`oscar_kit.rollout.geometry`) with a margin well above
+  boxes and against each other, :mod:`oscar_kit.world.geometry`) with a margin well above
   python-fcl's tolerance, and every pair that may touch is settled by
   :meth:`CollisionChecker.body_touches_obstacle` / :meth:`CollisionChecker.bodies_touch` —
   the same bounding-sphere pre-test and the same ``fcl.collide`` call as the serial checker.
 
 The broad phase also accepts an inflation per body (and per pair): the largest displacement of
 any point of the body during a move, so one test at the start of a move rules out contact for
-the whole move (see :mod:`oscar_kit.rollout.moves`).
+the whole move (see :mod:`oscar_kit.world.motion`).
 """
 
 from __future__ import annotations
@@ -31,11 +31,11 @@ import numpy.typing as npt
 from oscar_kit.collision import CollisionChecker, Mode
 from oscar_kit.errors import InvalidArgument
 from oscar_kit.robot import Oscar6
-from oscar_kit.rollout.arrays import any_rows, sum_sq3
-from oscar_kit.rollout.geometry import capsule_box_separated, segment_distance, to_box_frame
-from oscar_kit.rollout.kinematics import ChainKinematics, Pose
-from oscar_kit.rollout.sensors import SceneBoxes
 from oscar_kit.scene import Scene
+from oscar_kit.world.arrays import any_rows, sum_sq3
+from oscar_kit.world.geometry import capsule_box_separated, segment_distance, to_box_frame
+from oscar_kit.world.kinematics import ChainKinematics, Pose
+from oscar_kit.world.sensors import SceneBoxes
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -87,6 +87,7 @@ class BatchContacts:
         scenes: Scenes indexed by the ``scene`` arguments.
         mode: ``"hand"`` or ``"full_arm"``, as :class:`~oscar_kit.collision.CollisionChecker`.
         kinematics: Shared batched kinematics of ``robot`` (built if omitted).
+        checkers: Prebuilt checkers of ``robot`` in ``mode``, one per scene (built if omitted).
     """
 
     def __init__(
@@ -95,11 +96,20 @@ class BatchContacts:
         scenes: Sequence[Scene],
         mode: Mode,
         kinematics: ChainKinematics | None = None,
+        *,
+        checkers: Sequence[CollisionChecker] | None = None,
     ) -> None:
         self.robot = robot
         self.scenes = tuple(scenes)
         self.kin = ChainKinematics(robot) if kinematics is None else kinematics
-        self.checkers = tuple(CollisionChecker(robot, s, mode) for s in self.scenes)
+        if checkers is None:
+            checkers = [CollisionChecker(robot, s, mode) for s in self.scenes]
+        elif len(checkers) != len(self.scenes) or any(
+            c.robot is not robot or c.scene is not s or c.mode != mode
+            for c, s in zip(checkers, self.scenes, strict=False)
+        ):
+            raise InvalidArgument("checkers must be one per scene, built for the robot and mode")
+        self.checkers = tuple(checkers)
         self.mode = self.checkers[0].mode
         bodies = self.checkers[0].bodies
         self.body_names = tuple(b.link for b in bodies)

@@ -15,7 +15,7 @@ broad-phase tests with inflated shapes rule out most moves entirely. Only the ha
 they cannot rule out are searched, as intervals of sub-steps tested at their centres and split
 down to single sub-steps — the very configurations the serial loop checks, with its sub-step
 count and interpolation — which the exact tests of
-:class:`~oscar_kit.rollout.contacts.BatchContacts` settle, earliest sub-step first. The bounds
+:class:`~oscar_kit.world.contacts.BatchContacts` settle, earliest sub-step first. The bounds
 are exact arithmetic; the broad-phase margin (1 mm) covers rounding and python-fcl's tolerance.
 """
 
@@ -28,35 +28,57 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.rollout.arrays import all_rows, any_rows, some
-from oscar_kit.rollout.base import CODE_COLLISION, CODE_ILLEGAL
-from oscar_kit.rollout.contacts import FLOOR_SLACK_M, BatchContacts, BodyPoses
-from oscar_kit.task import SUBSTEP_M, ReachTask
+from oscar_kit.reach.rules import CODE_COLLISION, CODE_ILLEGAL, JointLimitRule
+from oscar_kit.world.arrays import all_rows, any_rows, some
+from oscar_kit.world.contacts import FLOOR_SLACK_M, BatchContacts, BodyPoses
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
-#: Code of an allowed move (refusals use the outcome codes of :mod:`oscar_kit.rollout.base`).
+#: Code of an allowed move (refusals use the outcome codes of :mod:`oscar_kit.reach.rules`).
 ALLOWED = -1
+#: Largest displacement of any arm point between two full-arm checks [m].
+SUBSTEP_M = 0.01
 
 
-def body_lever_arms(contacts: BatchContacts) -> FloatArray:
+def apply_moves(
+    q: FloatArray,
+    dq: FloatArray,
+    controlled: IntArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    joint_limits: JointLimitRule,
+) -> FloatArray:
+    """The configurations moves ask for: ``q`` (n, nq) with the controlled joints stepped by
+    ``dq`` (n, controlled) [rad], each joint stopped at its limit (``lower``/``upper`` of the
+    controlled joints) under the ``"saturate"`` rule. Under ``"end"`` a step past a limit is
+    kept, and :meth:`MoveChecker.check` refuses it as illegal."""
+    q_to = q.copy()
+    q_to[:, controlled] += dq
+    if joint_limits == "saturate":
+        q_to[:, controlled] = np.clip(q_to[:, controlled], lower, upper)
+    return q_to
+
+
+def lever_arm_bounds(contacts: BatchContacts, *, tight: bool = True) -> FloatArray:
     """``ρ[j, b]`` [m]: bound on the distance of any point of body *b* from controlled joint *j*.
 
-    As :func:`oscar_kit.task._max_lever_arms`, body by body (triangle inequality along the
-    chain): the joint offsets from joint *j* down to the body's joint, plus the shape centre's
-    offset in that joint's frame, plus the shape's bounding radius; 0 when joint *j* does not
-    move the body. The first offset is fixed in joint *j*'s own frame, so only its part across
-    the axis counts (the shoulder's 0.25 m above the base yaw axis adds nothing to a distance
-    from that axis).
+    By the triangle inequality along the chain: the joint offsets from joint *j* down to the
+    body's joint, plus the shape centre's offset in that joint's frame, plus the shape's
+    bounding radius; 0 when joint *j* does not move the body. With ``tight``, the first offset,
+    fixed in joint *j*'s own frame, counts only with its part across the axis (the shoulder's
+    0.25 m above the base yaw axis adds nothing to a distance from that axis): the broad
+    phase's bound. Without, every offset counts whole: the looser bound whose maximum over the
+    bodies fixes a full-arm move's sub-step count (:meth:`MoveChecker.substeps`), as the
+    sub-step rule was first stated.
     """
     robot = contacts.robot
     model = robot.model
     checker = contacts.checkers[0]
     rho = np.zeros((len(robot.controlled), contacts.n_bodies))
     for k, j in enumerate(robot.controlled):
-        joint_id = j + 1
+        joint_id = j + 1  # pinocchio joint ids start after the universe
         for b, body in enumerate(checker.bodies):
             frame = model.frames[robot.frame_id(body.link)]
             chain = []
@@ -65,9 +87,15 @@ def body_lever_arms(contacts: BatchContacts) -> FloatArray:
                 chain.append(jid)
                 jid = model.parents[jid]
             if jid != joint_id:
+                continue  # the body is not moved by this joint
+            centre = np.asarray((frame.placement * body.local).translation)
+            if not tight:
+                offsets = sum(
+                    float(np.linalg.norm(model.jointPlacements[c].translation)) for c in chain
+                )
+                rho[k, b] = offsets + float(np.linalg.norm(centre)) + body.radius
                 continue
             axis = contacts.kin.axis_local(joint_id)
-            centre = np.asarray((frame.placement * body.local).translation)
             if chain:
                 first = np.asarray(model.jointPlacements[chain[-1]].translation)
                 offsets = _across(first, axis) + sum(
@@ -79,24 +107,37 @@ def body_lever_arms(contacts: BatchContacts) -> FloatArray:
     return rho
 
 
+def body_lever_arms(contacts: BatchContacts) -> FloatArray:
+    """The broad phase's lever arms: :func:`lever_arm_bounds` with ``tight=True``."""
+    return lever_arm_bounds(contacts, tight=True)
+
+
 def _across(v: FloatArray, axis: FloatArray) -> float:
     """Length of the part of ``v`` perpendicular to the unit vector ``axis``."""
     return float(np.linalg.norm(v - (v @ axis) * axis))
 
 
 class MoveChecker:
-    """Batched :meth:`ReachTask.check_move` for one mode.
+    """Whether moves are allowed, for a batch of moves in one mode.
+
+    The rule: a move is *illegal* if its end configuration leaves the joint limits; else its
+    sub-steps are checked in order (hand mode: the end configuration only; full-arm mode:
+    :meth:`substeps` of them, so that no arm point moves more than :data:`SUBSTEP_M` between
+    two) and the first one in contact decides: illegal if a body is below the floor there,
+    else a collision.
 
     Args:
         contacts: Batched contact queries for the mode.
-        task: A task of the same robot and mode (its lever arms fix the sub-step count).
     """
 
-    def __init__(self, contacts: BatchContacts, task: ReachTask) -> None:
+    def __init__(self, contacts: BatchContacts) -> None:
         self.contacts = contacts
         self.robot = contacts.robot
+        self.mode = contacts.mode
         self.controlled = np.array(self.robot.controlled, dtype=np.int64)
-        lever = task.lever_arms_m
+        lever = None if self.mode == "hand" else lever_arm_bounds(contacts, tight=False).max(axis=1)
+        #: Per controlled joint, the bound [m] the sub-step count uses (``None`` in hand mode).
+        self.lever_arms_m: FloatArray | None = lever
         self.lever: FloatArray | None = None if lever is None else lever[:, None]
         self.rho = body_lever_arms(contacts)  # (controlled, bodies)
         moves = self.rho > 0.0
@@ -116,13 +157,28 @@ class MoveChecker:
         return all_rows((q >= self.lower) & (q <= self.upper))
 
     def substeps(self, q_from: FloatArray, q_to: FloatArray) -> IntArray:
-        """Sub-step count of each move, as :meth:`ReachTask.substeps` computes it."""
+        """Sub-step count of each move: ``ceil(Σ_j bound_j |Δq_j| / SUBSTEP_M)``, at least 1
+        (1 in hand mode)."""
         if self.lever is None:
             return np.ones(len(q_from), dtype=np.int64)
         dq = q_to[:, self.controlled] - q_from[:, self.controlled]
         # A stack of (1, 3) @ (3, 1) products is the same dot product as the serial 1-D one.
         travel = np.matmul(np.abs(dq)[:, None, :], self.lever)[:, 0, 0]
         return np.array([max(1, math.ceil(float(t) / SUBSTEP_M)) for t in travel], np.int64)
+
+    def refused_configuration(self, q_from: FloatArray, q_to: FloatArray, scene: int) -> FloatArray:
+        """The configuration at which a refused move ``q_from -> q_to`` (nq,) fails: ``q_to``
+        if it leaves the joint limits, else the first sub-step in contact (the sub-steps as
+        :meth:`check` walks them)."""
+        if not self.within_limits(q_to[None, :])[0]:
+            return q_to.copy()
+        n = int(self.substeps(q_from[None, :], q_to[None, :])[0])
+        cfg = np.array(
+            [q_to if i == n else q_from + (q_to - q_from) * (i / n) for i in range(1, n + 1)]
+        )
+        floor, touch = self.contacts.contacts(cfg, np.full(n, scene, dtype=np.int64))
+        hit = np.flatnonzero(floor | touch)
+        return cfg[int(hit[0])] if len(hit) else q_to.copy()
 
     def pairs_to_check(self, poses_start: BodyPoses) -> IntArray:
         """Self pairs a batch of trials needs checked, from the poses at their starts.

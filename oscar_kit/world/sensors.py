@@ -1,12 +1,15 @@
-"""The six hand proximity sensors for a whole batch of arms, each in its own scene (numpy).
+"""The six hand proximity sensors (Moriarty & Miikkulainen 1996, §4.2; design §3), for a batch.
 
-Why: the batched rollout reads 6 sensors per arm per move. :class:`BatchSensors` evaluates the
-slab test of :func:`oscar_kit.sensors.ray_box_distance` and the plane test of
-:func:`oscar_kit.sensors.ray_floor_distance` for all arms × 6 rays × boxes in one set of array
-operations, with the same operations in the same order (the box-frame transform is the same
-stacked ``matmul``), so every reading equals :class:`oscar_kit.sensors.ProximitySensors`'s to
-the bit. Obstacles that are not boxes fall back to the serial ray casting
-(:func:`oscar_kit.sensors.ray_mesh_distance`), one arm at a time. design §3 defines the sensors.
+Each sensor is a ray along a world axis that starts on the surface of the hand sphere and
+reports the distance to the first obstacle or floor surface it meets, up to a range of 10 cm.
+Readings are in centimetres (the paper's unit, used at the observation boundary only); a sensor
+that sees nothing within range reads exactly the range, 10.0 cm. A ray that starts inside a
+solid reads 0.
+
+Boxes are intersected exactly by the slab test and the floor (the solid z <= 0) as a plane, for
+all arms × 6 rays × boxes in one set of array operations; any other obstacle with trimesh's ray
+casting against its triangles (:func:`ray_mesh_distance`), one arm at a time. This is the one
+implementation of the sensors: :class:`oscar_kit.ProximitySensors` reads one hand through it.
 """
 
 from __future__ import annotations
@@ -18,21 +21,41 @@ import numpy as np
 import numpy.typing as npt
 
 from oscar_kit.errors import InvalidArgument
-from oscar_kit.rollout.arrays import any3, max3, min3, some
 from oscar_kit.scene import Obstacle, Scene
-from oscar_kit.sensors import (
-    HAND_RADIUS_M,
-    SENSOR_DIRECTIONS,
-    SENSOR_RANGE_M,
-    ProximitySensors,
-    ray_mesh_distance,
-)
+from oscar_kit.world.arrays import any3, max3, min3, some
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 #: Centre of the stand-in box that pads scenes with fewer boxes than others [m]: so far away
 #: that no sensor sees it and no link reaches it.
 PAD_CENTER_M = 1.0e6
+
+#: Sensor directions in the world frame, in observation order.
+SENSOR_DIRECTIONS: FloatArray = np.array(
+    [[-1.0, 0, 0], [1.0, 0, 0], [0, -1.0, 0], [0, 1.0, 0], [0, 0, 1.0], [0, 0, -1.0]]
+)
+SENSOR_DIRECTIONS.setflags(write=False)
+#: Labels of the sensors, in observation order (the paper's names for world -x, +x, -y, +y, +z, -z).
+SENSOR_NAMES = ("behind", "front", "left", "right", "above", "below")
+#: Sensor range [m].
+SENSOR_RANGE_M = 0.10
+#: Default hand-sphere radius [m] (design §2).
+HAND_RADIUS_M = 0.05
+
+
+def ray_mesh_distance(
+    origins: FloatArray, directions: FloatArray, obstacle: Obstacle
+) -> FloatArray:
+    """Distance along each ray to a general solid mesh (trimesh ray casting)."""
+    mesh = obstacle.mesh
+    out = np.full(len(origins), np.inf)
+    inside = mesh.contains(origins)
+    locations, index_ray, _ = mesh.ray.intersects_location(origins, directions, multiple_hits=True)
+    if len(index_ray):
+        t = np.einsum("ij,ij->i", locations - origins[index_ray], directions[index_ray])
+        np.minimum.at(out, index_ray, np.where(t >= 0.0, t, np.inf))
+    out[inside] = 0.0
+    return out
 
 
 class SceneBoxes:
@@ -122,10 +145,15 @@ class BatchSensors:
         hand_radius_m: float = HAND_RADIUS_M,
         range_m: float = SENSOR_RANGE_M,
     ) -> None:
+        if not (np.isfinite(hand_radius_m) and hand_radius_m >= 0.0):
+            raise InvalidArgument(f"hand_radius_m must be >= 0 [m], got {hand_radius_m!r}")
+        if not (np.isfinite(range_m) and range_m > 0.0):
+            raise InvalidArgument(f"range_m must be > 0 [m], got {range_m!r}")
         self.scenes = tuple(scenes)
-        # The serial sensors validate the arguments and define the clear reading.
-        serial = [ProximitySensors(s, hand_radius_m, range_m) for s in self.scenes]
-        self.range_cm = serial[0].range_cm
+        self.hand_radius_m = float(hand_radius_m)
+        self.range_m = float(range_m)
+        # Rounded so that a clear sensor reads exactly 10.0 cm, not 0.1 * 100 = 10.000000000000002.
+        self.range_cm = round(self.range_m * 100.0, 9)
         self.boxes = SceneBoxes(self.scenes)
         self.floor = np.array([s.floor for s in self.scenes])
         self._offsets = hand_radius_m * SENSOR_DIRECTIONS
@@ -191,4 +219,14 @@ class BatchSensors:
         return np.minimum(self.distances_m(hand, scene) * 100.0, self.range_cm)
 
 
-__all__ = ["PAD_CENTER_M", "BatchSensors", "SceneBoxes", "scene_groups"]
+__all__ = [
+    "HAND_RADIUS_M",
+    "PAD_CENTER_M",
+    "SENSOR_DIRECTIONS",
+    "SENSOR_NAMES",
+    "SENSOR_RANGE_M",
+    "BatchSensors",
+    "SceneBoxes",
+    "ray_mesh_distance",
+    "scene_groups",
+]

@@ -1,0 +1,316 @@
+"""The move loop of the reach task, once, for a batch of trials in lock-step (design §5).
+
+One trial: the arm starts in a legal, collision-free configuration and a controller moves the
+controlled joints (at most the stage's step limit per joint per move) until one of
+
+1. the controller stops the arm (``"stopped"``),
+2. a move would leave the joint limits or put the arm below the floor (``"illegal"``),
+3. a move would hit an obstacle, or in full-arm mode another link (``"collision"``),
+4. ``max_moves`` moves have been made (``"max_moves"``).
+
+A move that would be illegal or collide is not made: the last legal configuration is the final
+one. Under the ``"saturate"`` joint-limit rule a joint that a move would take past its limit
+stops at the limit instead (:func:`~oscar_kit.world.motion.apply_moves`).
+
+:class:`Lockstep` runs that loop for B trials at once: each :meth:`Lockstep.step` makes one move
+of every trial still running, with the world's batched kinematics, sensors and move rule
+(:class:`~oscar_kit.world.model.World`). Every quantity is computed row by row, so a trial's
+result does not depend on the other trials of its batch. The controllers are outside: a caller
+reads :meth:`Lockstep.inputs` (what the running trials see) and passes the stops and joint
+steps back. The batched back-end drives it with B networks at once; ``ReachTask.rollout`` and
+the Gymnasium env drive a batch of one with any controller, and record the episode.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.collision import Contact
+from oscar_kit.controller import camera_offsets_m, capped_offsets_cm
+from oscar_kit.errors import InvalidArgument, InvalidConfiguration
+from oscar_kit.reach.episode import Episode
+from oscar_kit.reach.results import BatchResult, trial_scores
+from oscar_kit.reach.rules import (
+    CODE_MAX_MOVES,
+    CODE_STOPPED,
+    OUTCOMES,
+    ReachRules,
+)
+from oscar_kit.world.arrays import some
+from oscar_kit.world.contacts import check_scene_index
+from oscar_kit.world.model import World
+from oscar_kit.world.motion import ALLOWED, apply_moves
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+@dataclass(frozen=True, eq=False)
+class MoveInputs:
+    """What the controllers of the running trials see before a move, one row per trial.
+
+    Attributes:
+        trial: Index of each row's trial in the batch, (m,).
+        move: Moves made so far (the same for every running trial).
+        q: Configurations [rad], (m, nq).
+        hand: Hand positions [m], (m, 3).
+        target: Targets [m], (m, 3).
+        camera_rotation: Camera frames (columns = camera axes), (m, 3, 3).
+        offset_cm: Target − hand in the camera frame [cm], capped to ±10, (m, 3).
+        sensors_cm: The six hand sensors [cm], (m, 6).
+    """
+
+    trial: IntArray
+    move: int
+    q: FloatArray
+    hand: FloatArray
+    target: FloatArray
+    camera_rotation: FloatArray
+    offset_cm: FloatArray
+    sensors_cm: FloatArray
+
+    def __len__(self) -> int:
+        return len(self.trial)
+
+    @property
+    def vector(self) -> FloatArray:
+        """The paper's 9 network inputs per row: capped offset [cm], then the sensors [cm]."""
+        return np.concatenate([self.offset_cm, self.sensors_cm], axis=1)
+
+
+def check_starts(
+    world: World,
+    rules: ReachRules,
+    q: FloatArray,
+    scene: IntArray,
+    trial: Sequence[int] | IntArray | None = None,
+) -> None:
+    """Raise :class:`InvalidConfiguration` for a start out of limits or in contact.
+
+    ``trial`` numbers the rows in the messages (none for a single trial).
+    """
+    robot = world.robot
+    mover = world.motion(rules.mode)
+    legal = mover.within_limits(q)
+
+    def prefix(i: int) -> str:
+        return "" if trial is None else f"trial {int(trial[i])}: "
+
+    if not legal.all():
+        i = int(np.flatnonzero(~legal)[0])
+        try:
+            robot.check_within_limits(q[i])
+        except InvalidConfiguration as exc:
+            raise InvalidConfiguration(f"{prefix(i)}start {exc}") from None
+    floor, touch = mover.contacts.contacts(q, scene)
+    if (floor | touch).any():
+        i = int(np.flatnonzero(floor | touch)[0])
+        report = mover.contacts.checkers[int(scene[i])].check(q[i])
+        touching = ", ".join(f"{c.body}-{c.other}" for c in report.contacts)
+        raise InvalidConfiguration(
+            f"{prefix(i)}start configuration is not collision-free ({touching})"
+        )
+
+
+class Lockstep:
+    """B trials of the reach task advancing one move at a time.
+
+    Args:
+        world: The arm and the scenes.
+        rules: The trial rules.
+        start_q: Start configurations [rad], (B, nq): legal and collision-free.
+        target: Targets [m], (B, 3).
+        scene: Scene index of each trial, (B,).
+        record: Keep every configuration and hand position, for :meth:`episodes`.
+        trial_ids: Numbers of the trials in error messages (``None``: the row numbers; a
+            batch of one without them names no trial).
+
+    Raises:
+        InvalidArgument: Malformed arrays or scene indices.
+        InvalidConfiguration: A start is out of limits or in contact.
+    """
+
+    def __init__(
+        self,
+        world: World,
+        rules: ReachRules,
+        start_q: FloatArray,
+        target: FloatArray,
+        scene: IntArray,
+        *,
+        record: bool = False,
+        trial_ids: Sequence[int] | None = None,
+    ) -> None:
+        self.world = world
+        self.rules = rules
+        q0 = world.kinematics.validate(start_q)
+        n = len(q0)
+        target = np.asarray(target, dtype=np.float64)
+        if target.shape != (n, 3):
+            raise InvalidArgument(f"target must have shape ({n}, 3) [m], got {target.shape}")
+        sc = check_scene_index(scene, len(world.scenes))
+        if sc.shape != (n,):
+            raise InvalidArgument(f"scene must have shape ({n},), got {sc.shape}")
+        #: Number of each trial in error messages.
+        self.trial_ids = np.arange(n) if trial_ids is None else np.asarray(trial_ids, np.int64)
+        check_starts(world, rules, q0, sc, None if trial_ids is None and n == 1 else self.trial_ids)
+        self.contacts = world.contacts(rules.mode)
+        self.mover = world.motion(rules.mode)
+        self._full_arm = rules.mode == "full_arm"
+        self._hand_body = self.contacts.hand_body()
+        self._ctrl = self.mover.controlled
+        robot = world.robot
+        self._lower, self._upper = robot.lower[self._ctrl], robot.upper[self._ctrl]
+        self.start_q, self.target, self.scene = q0, target, sc
+        self.outcome = np.full(n, CODE_MAX_MOVES, dtype=np.int64)
+        self.moves = np.zeros(n, dtype=np.int64)
+        self.final_q = q0.copy()
+        # The state of the trials still running, compacted as trials finish.
+        self._idx = np.arange(n)
+        self._q = q0.copy()
+        self._poses = self.contacts.body_poses(self._q, camera=True)
+        self._hand = self._poses.translation[:, self._hand_body]
+        self.start_hand = self._hand.copy()
+        self._pairs = self.mover.pairs_to_check(self._poses) if self._full_arm else None
+        self._move = 0
+        self.record = record
+        self._path_q: list[list[FloatArray]] = [[q0[i].copy()] for i in range(n)] if record else []
+        self._path_hand: list[list[FloatArray]] = (
+            [[self._hand[i].copy()] for i in range(n)] if record else []
+        )
+        self.blocked_q: list[FloatArray | None] = [None] * n
+
+    @property
+    def running(self) -> bool:
+        """Whether any trial is still running."""
+        return bool(len(self._idx)) and self._move < self.rules.max_moves
+
+    def configurations(self) -> FloatArray:
+        """Every trial's configuration now [rad], (B, nq): the current one of a running trial,
+        the final one of a trial that has ended."""
+        q = self.final_q.copy()
+        q[self._idx] = self._q
+        return q
+
+    @property
+    def move(self) -> int:
+        """Moves made so far by the trials still running."""
+        return self._move
+
+    def inputs(self) -> MoveInputs:
+        """What the running trials see before their next move."""
+        idx = self._idx
+        camera = self._poses.camera_rotation
+        if camera is None:  # body_poses(camera=True) always has it
+            raise InvalidArgument("camera rotations are needed for the target offset")
+        offset_m = camera_offsets_m(self.target[idx] - self._hand, camera)
+        return MoveInputs(
+            trial=idx,
+            move=self._move,
+            q=self._q,
+            hand=self._hand,
+            target=self.target[idx],
+            camera_rotation=camera,
+            offset_cm=capped_offsets_cm(offset_m),
+            sensors_cm=self.world.sensors.read_cm(self._hand, self.scene[idx]),
+        )
+
+    def step(self, stop: npt.ArrayLike, dq: npt.ArrayLike) -> None:
+        """One move of every running trial: stop it, or step its controlled joints by ``dq``.
+
+        Args:
+            stop: Per running trial (the rows of :meth:`inputs`), whether to stop, (m,).
+            dq: Joint steps [rad], (m, controlled); rows that stop are ignored.
+        """
+        if not self.running:
+            raise InvalidArgument("no trial is running: every trial of the batch has ended")
+        idx, q = self._idx, self._q
+        stop_arr = np.asarray(stop, dtype=bool).reshape(-1)
+        dq_arr = np.asarray(dq, dtype=np.float64)
+        if stop_arr.shape != (len(idx),) or dq_arr.shape != (len(idx), len(self._ctrl)):
+            raise InvalidArgument(
+                f"step needs {len(idx)} stops and ({len(idx)}, {len(self._ctrl)}) steps, one "
+                f"per running trial; got {stop_arr.shape} and {dq_arr.shape}"
+            )
+        go = ~stop_arr
+        self.outcome[idx[~go]] = CODE_STOPPED
+        self.final_q[idx[~go]] = q[~go]
+        go_rows = np.flatnonzero(go)
+        q_from = q[go]
+        q_to = apply_moves(
+            q_from, dq_arr[go], self._ctrl, self._lower, self._upper, self.rules.joint_limits
+        )
+        poses_from = self._poses.take(go_rows) if self._full_arm else None
+        poses_to = self.contacts.body_poses(q_to, camera=True)
+        sc = self.scene[idx[go]]
+        code = self.mover.check(q_from, q_to, poses_from, poses_to, sc, self._pairs)
+        run_idx = idx[go]
+        refused = code != ALLOWED
+        self.outcome[run_idx[refused]] = code[refused]
+        self.final_q[run_idx[refused]] = q_from[refused]
+        if self.record and some(refused):
+            for r in np.flatnonzero(refused):
+                self.blocked_q[int(run_idx[r])] = self.mover.refused_configuration(
+                    q_from[r], q_to[r], int(sc[r])
+                )
+        ok = np.flatnonzero(~refused)
+        self._idx = run_idx[ok]
+        self.moves[self._idx] += 1
+        self._q = q_to[ok]
+        self._poses = poses_to.take(ok)
+        self._hand = self._poses.translation[:, self._hand_body]
+        self._move += 1
+        if self.record:
+            for row, i in enumerate(self._idx.tolist()):
+                self._path_q[i].append(self._q[row].copy())
+                self._path_hand[i].append(self._hand[row].copy())
+        if not self.running:
+            self.final_q[self._idx] = self._q
+
+    def result(self) -> BatchResult:
+        """The end of every trial (trials still running end as ``"max_moves"``)."""
+        final_q = self.configurations()
+        hand_end = self.world.kinematics.hand_position(final_q)
+        score, d0, d1 = trial_scores(self.start_hand, hand_end, self.target)
+        return BatchResult(self.outcome.copy(), score, d1 * 100.0, d0 * 100.0, self.moves, final_q)
+
+    def episodes(self) -> list[Episode]:
+        """The recorded episode of every trial (needs ``record=True``)."""
+        if not self.record:
+            raise InvalidArgument("episodes need a Lockstep made with record=True")
+        result = self.result()
+        out = []
+        for i in range(len(self.start_q)):
+            outcome = OUTCOMES[int(result.outcome[i])]
+            blocked = self.blocked_q[i]
+            contacts: tuple[Contact, ...] = ()
+            if blocked is not None and self.world.robot.within_limits(blocked):
+                contacts = self.contacts.checkers[int(self.scene[i])].check(blocked).contacts
+            out.append(
+                Episode(
+                    q=np.array(self._path_q[i]),
+                    hand=np.array(self._path_hand[i]),
+                    target=self.target[i].copy(),
+                    outcome=outcome,
+                    score=float(result.score[i]),
+                    start_distance_cm=float(result.start_distance_cm[i]),
+                    final_distance_cm=float(result.final_distance_cm[i]),
+                    mode=self.rules.mode,
+                    placement=self.world.scenes[int(self.scene[i])].placement,
+                    blocked_q=blocked,
+                    contacts=contacts,
+                    robot_name=self.world.robot.name,
+                    step_limit_deg=self.rules.step_limit_deg,
+                    joint_limits=self.rules.joint_limits,
+                    max_moves=self.rules.max_moves,
+                )
+            )
+        return out
+
+
+__all__ = ["Lockstep", "MoveInputs", "check_starts"]

@@ -1,0 +1,74 @@
+"""One arm in a list of scenes, as the batched rules of the world see it.
+
+:class:`World` bundles what a move needs, each built once and shared: the arm's batched
+kinematics (:class:`~oscar_kit.world.kinematics.ChainKinematics`), the hand sensors in every
+scene (:class:`~oscar_kit.world.sensors.BatchSensors`), and per collision mode the contact
+queries (:class:`~oscar_kit.world.contacts.BatchContacts`) and the move rule
+(:class:`~oscar_kit.world.motion.MoveChecker`). Every query takes a batch of configurations
+with a scene index per row; the per-arm classes (:class:`oscar_kit.ReachTask`,
+:class:`oscar_kit.ProximitySensors`) are batches of one over the same code.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+from oscar_kit.collision import CollisionChecker, Mode, check_mode
+from oscar_kit.errors import InvalidArgument
+from oscar_kit.robot import Oscar6
+from oscar_kit.scene import Scene
+from oscar_kit.world.contacts import BatchContacts
+from oscar_kit.world.kinematics import ChainKinematics
+from oscar_kit.world.motion import MoveChecker
+from oscar_kit.world.sensors import BatchSensors
+
+
+class World:
+    """One arm in a list of scenes.
+
+    Args:
+        robot: The arm.
+        scenes: The scenes, indexed by the ``scene`` arguments of the queries.
+        checkers: Prebuilt python-fcl checkers per mode, one per scene (built when needed
+            otherwise).
+    """
+
+    def __init__(
+        self,
+        robot: Oscar6,
+        scenes: Sequence[Scene],
+        *,
+        checkers: Mapping[Mode, Sequence[CollisionChecker]] | None = None,
+    ) -> None:
+        self.robot = robot
+        self.scenes = tuple(scenes)
+        if not self.scenes:
+            raise InvalidArgument("scenes must not be empty")
+        self.kinematics = ChainKinematics(robot)
+        self._checkers = dict(checkers or {})
+        self._motion: dict[Mode, MoveChecker] = {}
+        given = next((c[0] for c in self._checkers.values() if c), None)
+        source = given if given is not None else self.contacts("hand").checkers[0]
+        hand_radius = source.hand_radius_m
+        self.sensors = BatchSensors(self.scenes, hand_radius_m=hand_radius)
+
+    def contacts(self, mode: Mode) -> BatchContacts:
+        """The (cached) contact queries of ``mode``."""
+        return self.motion(mode).contacts
+
+    def motion(self, mode: Mode) -> MoveChecker:
+        """The (cached) move rule of ``mode``."""
+        check_mode(mode)
+        if mode not in self._motion:
+            contacts = BatchContacts(
+                self.robot,
+                self.scenes,
+                mode,
+                self.kinematics,
+                checkers=self._checkers.get(mode),
+            )
+            self._motion[mode] = MoveChecker(contacts)
+        return self._motion[mode]
+
+
+__all__ = ["World"]

@@ -33,6 +33,7 @@ from oscar_kit.task import (
     ReachTask,
     sample_starts_by_task,
 )
+from oscar_kit.world.model import World
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -167,7 +168,8 @@ def protocol_trials(
             f"the protocol has no valid trials: {len(test)} target(s) × placements {ks} give no "
             "combination outside the obstacle margin (give targets and placements that do)"
         )
-    starts = sample_starts_by_task(tasks, rngs)
+    world = World(robot, scene_list, kernel="numpy")
+    starts = sample_starts_by_task(tasks, rngs, world)
     trials = [
         Trial(i, k, test[i].copy(), start.copy())
         for (i, k), start in zip(keys, starts, strict=True)

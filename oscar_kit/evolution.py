@@ -65,7 +65,7 @@ from oscar_kit.rollout import BatchedBackend, RolloutBackend, TrialBatch, run_se
 from oscar_kit.rollout.parallel import ProcessBackend, RayBackend
 from oscar_kit.sane import HierarchicalSANE, NetworkBatch, SANEParams, SANEState
 from oscar_kit.sane.operators import ranking
-from oscar_kit.scene import N_PAPER_PLACEMENTS, paper_scene
+from oscar_kit.scene import N_PAPER_PLACEMENTS, paper_scenes
 from oscar_kit.targets import paper_targets
 from oscar_kit.task import (
     DEFAULT_JOINT_LIMITS,
@@ -76,6 +76,7 @@ from oscar_kit.task import (
     check_joint_limits,
     sample_starts_by_task,
 )
+from oscar_kit.world.model import World
 
 FloatArray = npt.NDArray[np.float64]
 STAGES = ("primary", "secondary")
@@ -313,6 +314,8 @@ class TrialRunner:
         self.primary = primary
         self.backend = BatchedBackend(robot) if backend is None else backend
         self._tasks: dict[tuple[int, float], ReachTask] = {}
+        self.scenes = paper_scenes()
+        self._world: World | None = None
 
     def task(self, placement: int, step_limit_deg: float) -> ReachTask:
         """The (cached) task of a placement and step limit."""
@@ -320,10 +323,17 @@ class TrialRunner:
         if key not in self._tasks:
             self._tasks[key] = ReachTask(
                 self.robot,
-                paper_scene(placement),
+                self.scenes[placement],
                 rules=self.rules.replace(step_limit_deg=step_limit_deg),
             )
         return self._tasks[key]
+
+    @property
+    def world(self) -> World:
+        """The arm in the 12 paper scenes (the tasks' own scene objects), for drawing starts."""
+        if self._world is None:
+            self._world = World(self.robot, self.scenes, kernel="numpy")
+        return self._world
 
     def run_matrices(
         self, w_in: FloatArray, w_out: FloatArray, trials: TrialSet, stage: str
@@ -406,7 +416,9 @@ def sample_trials(
     rest = [i for i in range(len(rngs)) if i not in fixed]
     starts = np.zeros((len(rngs), robot.nq))
     if rest:
-        starts[rest] = sample_starts_by_task([tasks[i] for i in rest], [rngs[i] for i in rest])
+        starts[rest] = sample_starts_by_task(
+            [tasks[i] for i in rest], [rngs[i] for i in rest], runner.world
+        )
     for i, start in fixed.items():
         starts[i] = start
     return TrialSet(np.array(placements, np.int64), starts, np.array(chosen).reshape(-1, 3))
@@ -472,7 +484,7 @@ def test_trials(robot: Oscar6, seed: int, runner: TrialRunner) -> TrialSet:
         placements.append(k)
         tasks.append(task)
         rngs.append(rng)
-    starts = sample_starts_by_task(tasks, rngs)
+    starts = sample_starts_by_task(tasks, rngs, runner.world)
     return TrialSet(np.array(placements, np.int64), starts, test.copy())
 
 

@@ -32,7 +32,6 @@ settings are one :class:`~oscar_kit.reach.rules.ReachRules`. Change a rule there
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -61,20 +60,20 @@ from oscar_kit.reach.rules import (
     check_joint_limits,
     replay_rules,
 )
+from oscar_kit.reach.starts import (
+    OBSTACLE_MARGIN_M,
+    START_BLOCK,
+    START_JOINT1_RAD,
+    draw_starts,
+)
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import Scene
-from oscar_kit.targets import in_reach_space, maybe_in_reach_space
-from oscar_kit.world.model import World
+from oscar_kit.targets import in_reach_space
+from oscar_kit.world.model import KernelChoice, World
 from oscar_kit.world.motion import ALLOWED, SUBSTEP_M, apply_moves
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Start and target keep this distance from every obstacle: hand radius + 2 cm [m].
-OBSTACLE_MARGIN_M = 0.07
-#: Largest start angle of joint 1 [rad]: starts lie in the reach space, as the targets.
-START_JOINT1_RAD = math.radians(90.0)
-#: Candidates drawn at a time per generator by :meth:`ReachTask.sample_starts`.
-START_BLOCK = 16
 _SCENE0 = np.zeros(1, dtype=np.int64)
 
 
@@ -93,6 +92,9 @@ class ReachTask:
             on; ``"end"``: a move past a joint limit is illegal (module docstring).
         rules: All four settings as one :class:`~oscar_kit.reach.rules.ReachRules` (the
             primary hand-mode rules if omitted); the single keywords above change its fields.
+        kernel: The move implementation (:class:`~oscar_kit.world.model.World`): ``"auto"``
+            (compiled in hand mode where it applies; the same results), ``"numpy"`` or
+            ``"compiled"``.
     """
 
     def __init__(
@@ -106,6 +108,7 @@ class ReachTask:
         checker: CollisionChecker | None = None,
         joint_limits: JointLimitRule | None = None,
         rules: ReachRules | None = None,
+        kernel: KernelChoice = "auto",
     ) -> None:
         self.robot = robot
         self.scene = scene
@@ -120,7 +123,7 @@ class ReachTask:
         elif checker.mode != self.mode or checker.scene is not scene or checker.robot is not robot:
             raise InvalidArgument("checker must be built for the same robot, scene and mode")
         self.checker = checker
-        self.world = World(robot, [scene], checkers={self.mode: [checker]})
+        self.world = World(robot, [scene], checkers={self.mode: [checker]}, kernel=kernel)
         self._motion = self.world.motion(self.mode)
         self.controlled = list(robot.controlled)
         self._ctrl = np.array(self.controlled, dtype=np.int64)
@@ -275,31 +278,7 @@ class ReachTask:
         the evolution runs do), not ones drawn from again afterwards.
         """
         low, high = self._start_bounds()
-        n_ctrl = len(self.controlled)
-        starts = np.zeros((len(rngs), self.robot.nq))
-        pending = list(range(len(rngs)))
-        tries = 0
-        while pending:
-            if tries >= max_tries:
-                raise InvalidArgument(
-                    f"no legal start found in {max_tries} draws for {self.scene!r}"
-                )
-            block = min(START_BLOCK, max_tries - tries)
-            q = np.zeros((len(pending) * block, self.robot.nq))
-            draws = [rngs[i].uniform(low, high, size=(block, n_ctrl)) for i in pending]
-            q[:, self.controlled] = np.concatenate(draws)
-            maybe = maybe_in_reach_space(self.world.kinematics.hand_position(q))
-            left = []
-            for row, i in enumerate(pending):
-                for j in range(row * block, (row + 1) * block):
-                    if maybe[j] and self._start_ok(q[j]):
-                        starts[i] = q[j]
-                        break
-                else:
-                    left.append(i)
-            pending = left
-            tries += block
-        return starts
+        return draw_starts(self.world, np.zeros(len(rngs), np.int64), rngs, low, high, max_tries)
 
     def _start_bounds(self) -> tuple[FloatArray, FloatArray]:
         low = self.robot.lower[self.controlled].copy()
@@ -328,17 +307,28 @@ def replay_rule(controller: object, joint_limits: object = None) -> JointLimitRu
 
 
 def sample_starts_by_task(
-    tasks: Sequence[ReachTask], rngs: Sequence[np.random.Generator]
+    tasks: Sequence[ReachTask],
+    rngs: Sequence[np.random.Generator],
+    world: World | None = None,
 ) -> FloatArray:
-    """Start ``i`` drawn by ``tasks[i]`` from ``rngs[i]``, batched per task; shape (n, nq).
+    """Start ``i`` drawn by ``tasks[i]`` from ``rngs[i]``; shape (n, nq).
 
     Equal to ``[t.sample_start(r) for t, r in zip(tasks, rngs)]`` bit for bit (see
-    :meth:`ReachTask.sample_starts`, which also says how the generators are advanced).
+    :meth:`ReachTask.sample_starts`, which also says how the generators are advanced). With a
+    ``world`` whose scenes include every task's scene (the same objects), all trials are drawn
+    as one batch; else one batch per task.
     """
     if len(tasks) != len(rngs):
         raise InvalidArgument(f"one generator per task expected, got {len(rngs)} for {len(tasks)}")
     if not tasks:
         return np.zeros((0, 0))
+    if world is not None:
+        index = {id(sc): k for k, sc in enumerate(world.scenes)}
+        same_robot = all(t.robot is world.robot for t in tasks)
+        if same_robot and all(id(t.scene) in index for t in tasks):
+            low, high = tasks[0]._start_bounds()
+            scene = np.array([index[id(t.scene)] for t in tasks], dtype=np.int64)
+            return draw_starts(world, scene, rngs, low, high)
     starts = np.zeros((len(tasks), tasks[0].robot.nq))
     groups: dict[int, list[int]] = {}
     for i, task in enumerate(tasks):

@@ -207,6 +207,12 @@ def test_batched_starts_equal_one_at_a_time_draws(robot, mode: str) -> None:
     one = np.array([t.sample_start(np.random.default_rng([4, i])) for i, t in enumerate(picks)])
     batched = sample_starts_by_task(picks, [np.random.default_rng([4, i]) for i in range(120)])
     np.testing.assert_array_equal(batched, one)
+    # All scenes in one batch, through a world holding the tasks' scenes.
+    from oscar_kit.world import World
+
+    world = World(robot, [t.scene for t in tasks])
+    rngs = [np.random.default_rng([4, i]) for i in range(120)]
+    np.testing.assert_array_equal(sample_starts_by_task(picks, rngs, world), one)
     np.testing.assert_array_equal(
         tasks[1].sample_starts([np.random.default_rng([4, i]) for i in range(5)]),
         [tasks[1].sample_start(np.random.default_rng([4, i])) for i in range(5)],

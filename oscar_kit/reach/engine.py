@@ -35,13 +35,16 @@ from oscar_kit.errors import InvalidArgument, InvalidConfiguration
 from oscar_kit.reach.episode import Episode
 from oscar_kit.reach.results import BatchResult, trial_scores
 from oscar_kit.reach.rules import (
+    CODE_COLLISION,
+    CODE_ILLEGAL,
     CODE_MAX_MOVES,
     CODE_STOPPED,
     OUTCOMES,
     ReachRules,
 )
 from oscar_kit.world.arrays import some
-from oscar_kit.world.contacts import check_scene_index
+from oscar_kit.world.compiled import KERNEL_CONFIRM, KERNEL_ILLEGAL
+from oscar_kit.world.contacts import BodyPoses, check_scene_index
 from oscar_kit.world.model import World
 from oscar_kit.world.motion import ALLOWED, apply_moves
 
@@ -173,10 +176,21 @@ class Lockstep:
         # The state of the trials still running, compacted as trials finish.
         self._idx = np.arange(n)
         self._q = q0.copy()
-        self._poses = self.contacts.body_poses(self._q, camera=True)
-        self._hand = self._poses.translation[:, self._hand_body]
+        #: The compiled move (hand mode, where it applies), else ``None``: numpy.
+        self.kernel = world.kernel(rules.mode)
+        self._poses: BodyPoses | None = None
+        if self.kernel is None:
+            self._poses = self.contacts.body_poses(self._q, camera=True)
+            self._hand = self._poses.translation[:, self._hand_body]
+            self._camera = self._poses.camera_rotation
+        else:
+            self._hand, self._camera = self.kernel.poses(self._q)
         self.start_hand = self._hand.copy()
-        self._pairs = self.mover.pairs_to_check(self._poses) if self._full_arm else None
+        self._pairs = (
+            self.mover.pairs_to_check(self._poses)
+            if self._full_arm and self._poses is not None
+            else None
+        )
         self._move = 0
         self.record = record
         self._path_q: list[list[FloatArray]] = [[q0[i].copy()] for i in range(n)] if record else []
@@ -205,19 +219,24 @@ class Lockstep:
     def inputs(self) -> MoveInputs:
         """What the running trials see before their next move."""
         idx = self._idx
-        camera = self._poses.camera_rotation
+        camera = self._camera
         if camera is None:  # body_poses(camera=True) always has it
             raise InvalidArgument("camera rotations are needed for the target offset")
-        offset_m = camera_offsets_m(self.target[idx] - self._hand, camera)
+        target = self.target[idx]
+        if self.kernel is not None:
+            offset_cm, sensors_cm = self.kernel.observe(self._hand, camera, target, self.scene[idx])
+        else:
+            offset_cm = capped_offsets_cm(camera_offsets_m(target - self._hand, camera))
+            sensors_cm = self.world.sensors.read_cm(self._hand, self.scene[idx])
         return MoveInputs(
             trial=idx,
             move=self._move,
             q=self._q,
             hand=self._hand,
-            target=self.target[idx],
+            target=target,
             camera_rotation=camera,
-            offset_cm=capped_offsets_cm(offset_m),
-            sensors_cm=self.world.sensors.read_cm(self._hand, self.scene[idx]),
+            offset_cm=offset_cm,
+            sensors_cm=sensors_cm,
         )
 
     def step(self, stop: npt.ArrayLike, dq: npt.ArrayLike) -> None:
@@ -242,13 +261,19 @@ class Lockstep:
         self.final_q[idx[~go]] = q[~go]
         go_rows = np.flatnonzero(go)
         q_from = q[go]
-        q_to = apply_moves(
-            q_from, dq_arr[go], self._ctrl, self._lower, self._upper, self.rules.joint_limits
-        )
-        poses_from = self._poses.take(go_rows) if self._full_arm else None
-        poses_to = self.contacts.body_poses(q_to, camera=True)
         sc = self.scene[idx[go]]
-        code = self.mover.check(q_from, q_to, poses_from, poses_to, sc, self._pairs)
+        poses_to: BodyPoses | None = None
+        if self.kernel is not None:
+            q_to, hand_to, camera_to, code = self._kernel_move(q_from, dq_arr[go], sc)
+        else:
+            q_to = apply_moves(
+                q_from, dq_arr[go], self._ctrl, self._lower, self._upper, self.rules.joint_limits
+            )
+            poses_from = None
+            if self._full_arm and self._poses is not None:
+                poses_from = self._poses.take(go_rows)
+            poses_to = self.contacts.body_poses(q_to, camera=True)
+            code = self.mover.check(q_from, q_to, poses_from, poses_to, sc, self._pairs)
         run_idx = idx[go]
         refused = code != ALLOWED
         self.outcome[run_idx[refused]] = code[refused]
@@ -262,8 +287,12 @@ class Lockstep:
         self._idx = run_idx[ok]
         self.moves[self._idx] += 1
         self._q = q_to[ok]
-        self._poses = poses_to.take(ok)
-        self._hand = self._poses.translation[:, self._hand_body]
+        if poses_to is not None:
+            self._poses = poses_to.take(ok)
+            self._hand = self._poses.translation[:, self._hand_body]
+            self._camera = self._poses.camera_rotation
+        else:
+            self._hand, self._camera = hand_to[ok], camera_to[ok]
         self._move += 1
         if self.record:
             for row, i in enumerate(self._idx.tolist()):
@@ -271,6 +300,25 @@ class Lockstep:
                 self._path_hand[i].append(self._hand[row].copy())
         if not self.running:
             self.final_q[self._idx] = self._q
+
+    def _kernel_move(
+        self, q_from: FloatArray, dq: FloatArray, scene: IntArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, IntArray]:
+        """The compiled move; the boxes it flags are settled by python-fcl, as in numpy."""
+        kernel = self.kernel
+        if kernel is None:  # only called with a kernel
+            raise InvalidArgument("no compiled move for this world")
+        q_to, hand, camera, kcode, flags = kernel.move(q_from, dq, scene, self.rules.saturate)
+        code = np.where(kcode == KERNEL_ILLEGAL, CODE_ILLEGAL, ALLOWED).astype(np.int64)
+        confirm = np.flatnonzero(kcode == KERNEL_CONFIRM)
+        if len(confirm):
+            poses = self.contacts.body_poses(q_to[confirm])
+            for row, i in enumerate(confirm.tolist()):
+                for box in np.flatnonzero(flags[i]).tolist():
+                    if self.contacts.confirm_obstacle(poses, row, 0, box, int(scene[i])):
+                        code[i] = CODE_COLLISION
+                        break
+        return q_to, hand, camera, code
 
     def result(self) -> BatchResult:
         """The end of every trial (trials still running end as ``"max_moves"``)."""

@@ -129,9 +129,18 @@ def trial_scores(
         target: Targets [m], (n, 3).
     """
     n = len(target)
-    d0 = np.array([float(np.linalg.norm(start_hand[i] - target[i])) for i in range(n)])
-    d1 = np.array([float(np.linalg.norm(final_hand[i] - target[i])) for i in range(n)])
+    d0, d1 = _norms(start_hand - target), _norms(final_hand - target)
     return scores(d0.reshape(n), d1.reshape(n)), d0.reshape(n), d1.reshape(n)
+
+
+def _norms(d: FloatArray) -> FloatArray:
+    """``np.linalg.norm`` of each row, as one call per row computes it (compiled if it can)."""
+    from oscar_kit.world.compiled import row_norms
+
+    fast = row_norms(d)
+    if fast is not None:
+        return fast
+    return np.array([float(np.linalg.norm(d[i])) for i in range(len(d))])
 
 
 def scores(start_distance: FloatArray, final_distance: FloatArray) -> FloatArray:

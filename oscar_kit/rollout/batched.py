@@ -30,7 +30,7 @@ from oscar_kit.robot import Oscar6
 from oscar_kit.rollout.base import RolloutBackend, TrialBatch, check_networks
 from oscar_kit.scene import Scene, paper_scenes
 from oscar_kit.world.contacts import BatchContacts, check_scene_index
-from oscar_kit.world.model import World
+from oscar_kit.world.model import KernelChoice, World
 from oscar_kit.world.motion import MoveChecker
 
 FloatArray = npt.NDArray[np.float64]
@@ -52,10 +52,23 @@ def run_networks(trials: Lockstep, w_in: FloatArray, w_out: FloatArray) -> Batch
         ControllerError: A network's outputs are not finite.
     """
     step_rad = trials.rules.step_limit_rad
+    # The networks of the running trials, compacted as trials end (not at every end: a
+    # compaction copies the weights, so it waits until a quarter of the rows are done).
+    held, w1, w2 = np.arange(len(w_in)), w_in, w_out
     while trials.running:
         seen = trials.inputs()
         rows = seen.trial
-        out = forward(w_in[rows], w_out[rows], seen.vector)
+        if len(rows) != len(held):
+            at = np.searchsorted(held, rows)
+            if len(rows) < 0.75 * len(held):
+                held, w1, w2 = rows, w1[at], w2[at]
+                out = forward(w1, w2, seen.vector)
+            else:  # the ended rows' inputs are zeros; their outputs are dropped
+                x = np.zeros((len(held), seen.vector.shape[1]))
+                x[at] = seen.vector
+                out = forward(w1, w2, x)[at]
+        else:
+            out = forward(w1, w2, seen.vector)
         if not np.all(np.isfinite(out)):
             bad = int(np.flatnonzero(~np.isfinite(out).all(axis=1))[0])
             raise ControllerError(
@@ -75,6 +88,8 @@ class BatchedBackend(RolloutBackend):
         robot: The arm (the default OSCAR-6 if omitted).
         scenes: Scenes indexed by ``TrialBatch.placement`` (the 12 paper scenes if omitted).
         chunk_size: Largest number of trials in one lock-step batch.
+        kernel: The move implementation (:class:`~oscar_kit.world.model.World`): ``"auto"``
+            (compiled in hand mode where it applies), ``"numpy"`` or ``"compiled"``.
     """
 
     name = "batched"
@@ -85,6 +100,7 @@ class BatchedBackend(RolloutBackend):
         scenes: Sequence[Scene] | None = None,
         *,
         chunk_size: int = DEFAULT_CHUNK,
+        kernel: KernelChoice = "auto",
     ) -> None:
         if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
             raise InvalidArgument(f"chunk_size must be a positive integer, got {chunk_size!r}")
@@ -93,7 +109,7 @@ class BatchedBackend(RolloutBackend):
         if not self.scenes:
             raise InvalidArgument("scenes must not be empty")
         self.chunk_size = chunk_size
-        self.world = World(self.robot, self.scenes)
+        self.world = World(self.robot, self.scenes, kernel=kernel)
         self.kinematics = self.world.kinematics
         self.sensors = self.world.sensors
 

@@ -1,9 +1,15 @@
-"""Arm moves per second of the serial loop, the batched rollout and a MuJoCo reference loop.
+"""Arm moves per second of the serial loop, the numpy batched rollout, the compiled move and
+a MuJoCo reference loop.
 
 Why: evolution's cost is arm moves (~1.5 million per primary run, design §6), so the rollout
 back-ends are compared in arm-moves per second on the same trials and networks. One arm move is
 the network's forward pass on the observation, the joint update, the legality check, the
 collision check (hand sphere, or the whole arm with its sub-steps) and the six sensors.
+
+Engines: ``serial`` (one trial at a time, numpy world), ``batched`` (lock-step, numpy world: the
+reference), ``compiled`` (lock-step with the compiled hand-mode move of
+:mod:`oscar_kit.world.compiled`; in full-arm mode, where the compiled move does not apply, it is
+not measured) and ``mujoco``.
 
 The workload: ``n_trials`` trials in paper placement 2 (training targets valid there, seeded
 starts, :func:`~oscar_kit.rollout.workloads.single_scene_batch`), the box MuJoCo's model gets,
@@ -45,8 +51,14 @@ from oscar_kit.rollout.workloads import moving_networks, single_scene_batch
 BENCH_PLACEMENT = 2
 #: Speed targets of issue 5 (ratios of arm-moves per second).
 TARGETS = {
-    "hand": {"batched_over_serial": 10.0, "batched_over_mujoco": 5.0},
-    "full_arm": {"batched_over_mujoco": 2.0},
+    "hand": {
+        "batched_over_serial": 10.0,
+        "batched_over_mujoco": 5.0,
+        "compiled_moves_per_s": 1_000_000.0,
+        "compiled_over_batched": 4.0,
+        "compiled_over_mujoco": 20.0,
+    },
+    "full_arm": {"batched_over_mujoco": 5.0},
 }
 
 
@@ -114,8 +126,15 @@ def run_bench(
     w_in, w_out = moving_networks(np.random.default_rng(seed), n_trials)
     serial_subset = trials.take(slice(0, min(serial_trials, n_trials)))
     k = len(serial_subset)
-    serial = SerialBackend(robot)
-    batched = BatchedBackend(robot)
+    serial = SerialBackend(robot, kernel="numpy")
+    batched = BatchedBackend(robot, kernel="numpy")
+    compiled: BatchedBackend | None = None
+    out_note: str | None = None
+    try:
+        compiled = BatchedBackend(robot, kernel="compiled")
+        compiled.world.kernel("hand")
+    except DependencyNotInstalled as exc:
+        compiled, out_note = None, str(exc)
     mujoco_note: str | None = None
     out: dict[str, Any] = {
         "unit": "arm_moves_per_s",
@@ -128,6 +147,7 @@ def run_bench(
         "python": platform.python_version(),
         "numpy": np.__version__,
         "modes": {},
+        "compiled_note": out_note,
     }
     with one_core() if pin_cpu else nullcontext(None) as core:
         out["cpu_core"] = core
@@ -138,6 +158,10 @@ def run_bench(
                 ),
                 "batched": partial(batched.run, w_in, w_out, trials, mode=mode, step_limit_deg=5.0),
             }
+            if compiled is not None and mode == "hand":
+                engines["compiled"] = partial(
+                    compiled.run, w_in, w_out, trials, mode=mode, step_limit_deg=5.0
+                )
             if mujoco and mujoco_note is None:
                 try:
                     from oscar_kit.rollout.mujoco_reference import MujocoReference
@@ -169,8 +193,17 @@ def run_bench(
                 ),
                 "batched_over_serial": med["batched"] / med["serial"],
             }
+            if "compiled" in med:
+                entry["compiled_moves_per_s"] = med["compiled"]
+                entry["compiled_over_batched"] = med["compiled"] / med["batched"]
+                entry["compiled_equals_batched"] = all(
+                    np.array_equal(getattr(results["compiled"], f), getattr(results["batched"], f))
+                    for f in ("outcome", "score", "final_distance_cm", "moves", "final_q")
+                )
             if "mujoco" in med:
                 entry["batched_over_mujoco"] = med["batched"] / med["mujoco"]
+                if "compiled" in med:
+                    entry["compiled_over_mujoco"] = med["compiled"] / med["mujoco"]
                 entry["mujoco_outcome_agreement"] = float(
                     np.mean(results["mujoco"].outcome == results["batched"].outcome)
                 )
@@ -191,19 +224,26 @@ def format_table(report: dict[str, Any]) -> str:
     lines = [
         f"arm-moves per CPU-second, median of {report['repeats']} runs on one core "
         f"(B = {report['batch_size']}, serial on {report['serial_trials']} trials)",
-        f"{'mode':9s} {'serial':>10s} {'batched':>10s} {'mujoco':>10s} "
-        f"{'bat/ser':>8s} {'bat/mj':>8s}",
+        f"{'mode':9s} {'serial':>10s} {'batched':>10s} {'compiled':>10s} {'mujoco':>10s} "
+        f"{'bat/ser':>8s} {'bat/mj':>8s} {'cmp/bat':>8s} {'cmp/mj':>8s}",
     ]
+
+    def cell(value: float | None, width: int, digits: int) -> str:
+        return f"{'-':>{width}s}" if value is None else f"{value:{width}.{digits}f}"
+
     for mode, e in report["modes"].items():
         r = e["moves_per_s"]
-        mj = f"{r['mujoco']:10.0f}" if "mujoco" in r else f"{'-':>10s}"
-        ratio_mj = f"{e['batched_over_mujoco']:8.2f}" if "batched_over_mujoco" in e else "       -"
         lines.append(
-            f"{mode:9s} {r['serial']:10.0f} {r['batched']:10.0f} {mj} "
-            f"{e['batched_over_serial']:8.2f} {ratio_mj}"
+            f"{mode:9s} {r['serial']:10.0f} {r['batched']:10.0f} "
+            f"{cell(r.get('compiled'), 10, 0)} {cell(r.get('mujoco'), 10, 0)} "
+            f"{e['batched_over_serial']:8.2f} {cell(e.get('batched_over_mujoco'), 8, 2)} "
+            f"{cell(e.get('compiled_over_batched'), 8, 2)} "
+            f"{cell(e.get('compiled_over_mujoco'), 8, 2)}"
         )
     if report.get("mujoco_note"):
         lines.append(f"MuJoCo not measured: {report['mujoco_note']}")
+    if report.get("compiled_note"):
+        lines.append(f"compiled move not measured: {report['compiled_note']}")
     return "\n".join(lines)
 
 

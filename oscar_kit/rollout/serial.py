@@ -23,6 +23,7 @@ from oscar_kit.rollout.base import RolloutBackend, TrialBatch, check_networks
 from oscar_kit.scene import Scene, paper_scenes
 from oscar_kit.task import ReachTask
 from oscar_kit.world.contacts import check_scene_index
+from oscar_kit.world.model import KernelChoice
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -52,11 +53,20 @@ class SerialBackend(RolloutBackend):
     Args:
         robot: The arm (the default OSCAR-6 if omitted).
         scenes: Scenes indexed by ``TrialBatch.placement`` (the 12 paper scenes if omitted).
+        kernel: The move implementation of the tasks (``"auto"``, ``"numpy"``, ``"compiled"``;
+            :class:`~oscar_kit.world.model.World`).
     """
 
     name = "serial"
 
-    def __init__(self, robot: Oscar6 | None = None, scenes: Sequence[Scene] | None = None) -> None:
+    def __init__(
+        self,
+        robot: Oscar6 | None = None,
+        scenes: Sequence[Scene] | None = None,
+        *,
+        kernel: KernelChoice = "auto",
+    ) -> None:
+        self.kernel: KernelChoice = kernel
         self.robot = Oscar6() if robot is None else robot
         self.scenes = tuple(paper_scenes() if scenes is None else scenes)
         self._tasks: dict[tuple[int, ReachRules], ReachTask] = {}
@@ -65,7 +75,9 @@ class SerialBackend(RolloutBackend):
         """The (cached) task of one scene under ``rules``."""
         key = (placement, rules)
         if key not in self._tasks:
-            self._tasks[key] = ReachTask(self.robot, self.scenes[placement], rules=rules)
+            self._tasks[key] = ReachTask(
+                self.robot, self.scenes[placement], rules=rules, kernel=self.kernel
+            )
         return self._tasks[key]
 
     def run_rules(

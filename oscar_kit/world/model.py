@@ -12,15 +12,21 @@ with a scene index per row; the per-arm classes (:class:`oscar_kit.ReachTask`,
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Literal
 
 from oscar_kit.collision import CollisionChecker, Mode, check_mode
-from oscar_kit.errors import InvalidArgument
+from oscar_kit.errors import InvalidArgument, check_choice
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import Scene
+from oscar_kit.world.compiled import HandKernel, hand_kernel
 from oscar_kit.world.contacts import BatchContacts
 from oscar_kit.world.kinematics import ChainKinematics
 from oscar_kit.world.motion import MoveChecker
 from oscar_kit.world.sensors import BatchSensors
+
+KernelChoice = Literal["auto", "numpy", "compiled"]
+#: The move implementations a :class:`World` can be asked for.
+KERNELS: tuple[KernelChoice, ...] = ("auto", "numpy", "compiled")
 
 
 class World:
@@ -31,6 +37,9 @@ class World:
         scenes: The scenes, indexed by the ``scene`` arguments of the queries.
         checkers: Prebuilt python-fcl checkers per mode, one per scene (built when needed
             otherwise).
+        kernel: ``"auto"`` (the compiled hand-mode move of :mod:`oscar_kit.world.compiled`
+            where it applies, numpy elsewhere), ``"numpy"`` (always the numpy reference) or
+            ``"compiled"`` (require the compiled move in hand mode; raise if it cannot run).
     """
 
     def __init__(
@@ -39,7 +48,11 @@ class World:
         scenes: Sequence[Scene],
         *,
         checkers: Mapping[Mode, Sequence[CollisionChecker]] | None = None,
+        kernel: KernelChoice = "auto",
     ) -> None:
+        check_choice("kernel", kernel, KERNELS)
+        self.kernel_choice: KernelChoice = kernel
+        self._kernels: dict[Mode, HandKernel | None] = {}
         self.robot = robot
         self.scenes = tuple(scenes)
         if not self.scenes:
@@ -70,5 +83,25 @@ class World:
             self._motion[mode] = MoveChecker(contacts)
         return self._motion[mode]
 
+    def kernel(self, mode: Mode) -> HandKernel | None:
+        """The compiled move of ``mode``, or ``None`` where the numpy path runs.
 
-__all__ = ["World"]
+        Raises:
+            DependencyNotInstalled: ``kernel="compiled"`` and the compiled move cannot run
+                (no numba, or a world it does not cover).
+        """
+        if self.kernel_choice == "numpy" or mode != "hand":
+            return None
+        if mode not in self._kernels:
+            self._kernels[mode] = hand_kernel(self.contacts(mode), self.sensors)
+            if self._kernels[mode] is None and self.kernel_choice == "compiled":
+                from oscar_kit.errors import DependencyNotInstalled
+
+                raise DependencyNotInstalled(
+                    "the compiled move needs numba (pip install numba) and a hand-mode world of "
+                    "boxes on an arm of axis-aligned joints; use kernel='auto' or 'numpy'"
+                )
+        return self._kernels[mode]
+
+
+__all__ = ["KERNELS", "KernelChoice", "World"]

@@ -1,0 +1,109 @@
+"""The compiled hand-mode move equals the numpy world bit for bit, and falls back where it must."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import oscar_kit as ok
+from baselines import DLSController
+from oscar_kit.errors import DependencyNotInstalled
+from oscar_kit.evaluation import protocol_trials
+from oscar_kit.rollout import BatchedBackend, BatchResult, moving_networks, protocol_batch
+from oscar_kit.world import World
+from oscar_kit.world.compiled import HAVE_NUMBA, row_norms
+
+pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
+
+FIELDS = ("outcome", "score", "final_distance_cm", "start_distance_cm", "moves", "final_q")
+
+
+def _identical(a: BatchResult, b: BatchResult) -> None:
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+
+
+@pytest.fixture(scope="module")
+def backends(robot):
+    return BatchedBackend(robot, kernel="numpy"), BatchedBackend(robot, kernel="compiled")
+
+
+@pytest.mark.parametrize("joint_limits", ["saturate", "end"])
+def test_compiled_batches_equal_numpy(robot, backends, joint_limits: str) -> None:
+    numpy_path, compiled = backends
+    trials = protocol_batch(robot, seed=0)
+    w_in, w_out = moving_networks(np.random.default_rng(3), len(trials))
+    want = numpy_path.run(w_in, w_out, trials, mode="hand", joint_limits=joint_limits)
+    got = compiled.run(w_in, w_out, trials, mode="hand", joint_limits=joint_limits)
+    assert compiled.world.kernel("hand") is not None
+    _identical(got, want)
+    counts = want.counts()
+    # The corpus exercises every way a trial can end, or equality would prove little.
+    assert counts["collision"] > 20 and counts["illegal"] > 20 and counts["max_moves"] > 20
+
+
+def test_shipped_networks_and_the_secondary_step_limit(robot, backends) -> None:
+    numpy_path, compiled = backends
+    trials = protocol_batch(robot, seed=1)
+    for stage in ("primary", "secondary"):
+        net = ok.load_pretrained(stage, mode="hand")
+        rules = net.rules.replace(mode="hand")
+        _identical(
+            compiled.run(net.w_in, net.w_out, trials, rules),
+            numpy_path.run(net.w_in, net.w_out, trials, rules),
+        )
+
+
+def test_stopping_networks_and_batches_of_one(robot, backends) -> None:
+    numpy_path, compiled = backends
+    trials = protocol_batch(robot, seed=2).take(np.arange(40))
+    w_in, w_out = moving_networks(np.random.default_rng(5), len(trials))
+    w_out = w_out.copy()
+    w_out[::2, 6] = np.abs(w_out[::2, 6])  # some override units come on
+    want = numpy_path.run(w_in, w_out, trials, mode="hand")
+    assert want.counts()["stopped"] > 0
+    _identical(compiled.run(w_in, w_out, trials, mode="hand"), want)
+    for i in range(0, 40, 7):
+        one = trials.take([i])
+        _identical(compiled.run(w_in[i], w_out[i], one, mode="hand"), want.take([i]))
+
+
+def test_task_episodes_equal_with_any_controller(robot) -> None:
+    scene = ok.paper_scene(4)
+    fast = ok.ReachTask(robot, scene, kernel="compiled")
+    slow = ok.ReachTask(robot, scene, kernel="numpy")
+    dls = DLSController(robot)
+    trials, _ = protocol_trials(robot, 0, placements=[4], scenes=[scene])
+    outcomes = set()
+    for t in trials[:25]:
+        a = fast.rollout(dls, t.start_q, t.target)
+        b = slow.rollout(dls, t.start_q, t.target)
+        np.testing.assert_array_equal(a.q, b.q)
+        np.testing.assert_array_equal(a.hand, b.hand)
+        assert (a.outcome, a.score, a.final_distance_cm) == (
+            b.outcome,
+            b.score,
+            b.final_distance_cm,
+        )
+        assert a.contacts == b.contacts
+        outcomes.add(a.outcome)
+    assert len(outcomes) >= 2
+
+
+def test_where_the_compiled_move_does_not_apply(robot) -> None:
+    ball = ok.Scene([__import__("trimesh").creation.icosphere(radius=0.1)], floor=True)
+    auto = World(robot, [ball])
+    assert auto.kernel("hand") is None  # a mesh obstacle: the numpy path runs
+    assert World(robot, [ok.paper_scene(0)]).kernel("full_arm") is None
+    assert World(robot, [ok.paper_scene(0)], kernel="numpy").kernel("hand") is None
+    with pytest.raises(DependencyNotInstalled, match="kernel='auto'"):
+        World(robot, [ball], kernel="compiled").kernel("hand")
+    with pytest.raises(ok.OscarError, match="kernel"):
+        World(robot, [ball], kernel="fast")  # type: ignore[arg-type]
+
+
+def test_row_norms_are_numpys(rng) -> None:
+    d = rng.normal(size=(5000, 3)) * rng.uniform(1e-3, 10.0, size=(5000, 1))
+    fast = row_norms(d)
+    assert fast is not None
+    np.testing.assert_array_equal(fast, [float(np.linalg.norm(x)) for x in d])

@@ -296,6 +296,17 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from oscar_kit.rollout.bench import format_table, run_bench
 
     report = run_bench(n_trials=args.trials, repeats=args.repeats, mujoco=not args.no_mujoco)
+    from oscar_kit.rollout.bench import batch_scaling, one_core, vector_env_rates
+
+    with one_core():
+        if args.vector or args.all:
+            report["vector_env"] = vector_env_rates()
+        if args.scaling or args.all:
+            report["scaling"] = batch_scaling()
+    if args.evolution or args.all:
+        from oscar_kit.rollout.bench import evolution_walls
+
+        report["evolution"] = evolution_walls()
     print(json.dumps(report) if args.json else format_table(report))
     return 0
 
@@ -397,6 +408,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--trials", type=int, default=200, help="batch size B")
     bench.add_argument("--repeats", type=int, default=5, help="runs; medians are reported")
     bench.add_argument("--no-mujoco", action="store_true", help="skip the MuJoCo reference")
+    bench.add_argument(
+        "--vector", action="store_true", help="also the vector env (N = 1, 64, 1024)"
+    )
+    bench.add_argument("--scaling", action="store_true", help="also moves/s by batch size")
+    bench.add_argument(
+        "--evolution", action="store_true", help="also 200-generation runs, 1 and 2 workers"
+    )
+    bench.add_argument("--all", action="store_true", help="all of the above")
     bench.set_defaults(func=_cmd_bench)
 
     rep = sub.add_parser("reproduce", help="the paper's experiment: 10 runs per stage, both modes")

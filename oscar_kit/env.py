@@ -20,23 +20,27 @@ generator.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import numpy.typing as npt
 from gymnasium import spaces
 
 from oscar_kit.collision import Mode
-from oscar_kit.controller import TARGET_CAP_CM, Observation, decode_action
+from oscar_kit.controller import TARGET_CAP_CM, decode_action
 from oscar_kit.errors import InvalidArgument, InvalidPlacement, InvalidTarget, check_choice
 from oscar_kit.reach.engine import Lockstep
+from oscar_kit.reach.results import row_distances
 from oscar_kit.reach.rules import OUTCOMES, JointLimitRule, ReachRules, as_rules
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import N_PAPER_PLACEMENTS, paper_scene
 from oscar_kit.sensors import SENSOR_RANGE_M
-from oscar_kit.targets import paper_targets
+from oscar_kit.targets import Targets, paper_targets
 from oscar_kit.task import ReachTask
 
+FloatArray = npt.NDArray[np.float64]
 ENV_ID = "OscarReach-v0"
 SPLITS = ("train", "test")
 _OPTION_KEYS = ("placement", "target", "split", "start_q")
@@ -80,15 +84,7 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
         self.step_limit_deg = self.rules.step_limit_deg
         self._targets = paper_targets()
         self._tasks: dict[int, ReachTask] = {}
-        sensor_cm = SENSOR_RANGE_M * 100.0
-        low = np.array([-TARGET_CAP_CM] * 3 + [0.0] * 6, dtype=np.float32)
-        high = np.array([TARGET_CAP_CM] * 3 + [sensor_cm] * 6, dtype=np.float32)
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
-        self.action_space = spaces.Box(
-            np.array([-1, 0, -1, 0, -1, 0, -1], dtype=np.float32),
-            np.ones(7, dtype=np.float32),
-            dtype=np.float32,
-        )
+        self.observation_space, self.action_space = observation_spaces()
         self._task: ReachTask | None = None
         self._trial: Lockstep | None = None
         self._q = self.robot.neutral()
@@ -104,67 +100,34 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
             self._tasks[placement] = ReachTask(self.robot, paper_scene(placement), rules=self.rules)
         return self._tasks[placement]
 
-    def _observation(self) -> tuple[np.ndarray, Observation]:
-        task = self._task
-        if task is None:
+    def _observation(self) -> tuple[np.ndarray, float]:
+        """The observation (float32) and the hand-target distance [m] now."""
+        trial = self._trial
+        if trial is None:
             raise InvalidArgument("call reset() before step()")
-        obs = task.observe(self._q, self._target, self._moves)
-        return obs.vector.astype(np.float32), obs
+        seen = trial.inputs_of([0])
+        distance = row_distances(seen.hand, seen.target)[0]
+        return seen.vector[0].astype(np.float32), float(distance)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start a trial; ``options`` may fix placement, target index, split and start."""
         super().reset(seed=seed)
-        options = dict(options or {})
-        unknown = set(options) - set(_OPTION_KEYS)
-        if unknown:
-            raise InvalidArgument(f"unknown reset options {sorted(unknown)}; valid: {_OPTION_KEYS}")
-        split = options.get("split", self.split)
-        check_choice("split", split, SPLITS)
-        pool = self._targets.train if split == "train" else self._targets.test
-        placement = options.get("placement")
-        if placement is not None and (
-            isinstance(placement, bool)
-            or not isinstance(placement, int | np.integer)
-            or not 0 <= placement < N_PAPER_PLACEMENTS
-        ):
-            raise InvalidPlacement(placement, N_PAPER_PLACEMENTS)
-        index = options.get("target")
-        if index is not None and (
-            isinstance(index, bool)
-            or not isinstance(index, int | np.integer)
-            or not 0 <= index < len(pool)
-        ):
-            raise InvalidTarget(index, len(pool))
-        rng = self.np_random
-        for _ in range(1000):
-            k = int(rng.integers(N_PAPER_PLACEMENTS)) if placement is None else int(placement)
-            i = int(rng.integers(len(pool))) if index is None else int(index)
-            task = self._task_for(k)
-            if task.valid_target(pool[i]):
-                break
-            if placement is not None and index is not None:
-                raise InvalidArgument(
-                    f"target {i} of the {split} set lies within the obstacle margin of "
-                    f"placement {k}; choose another target or placement"
-                )
-        start = options.get("start_q")
-        if start is None:
-            q = task.sample_start(rng)
-        else:
-            q, _ = task.validate_start(start, pool[i])
+        k, i, q, target = draw_trial(
+            self.np_random, options, self._targets, self.split, self._task_for
+        )
+        task = self._task_for(k)
         self._task, self._placement, self._target_index = task, k, i
         self._q = q.copy()
-        self._target = pool[i].copy()
+        self._target = target.copy()
         self._trial = Lockstep(
             task.world, task.rules, q[None, :], self._target[None, :], np.zeros(1, np.int64)
         )
         self._moves = 0
-        self._d_start = float(np.linalg.norm(self.robot.hand_position(q) - self._target))
-        self._d_prev = self._d_start
-        vector, obs = self._observation()
-        return vector, self._info(obs, outcome=None, reward=0.0)
+        vector, distance = self._observation()
+        self._d_start = self._d_prev = distance
+        return vector, self._info(distance, outcome=None, reward=0.0)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One move (see the module docstring)."""
@@ -180,21 +143,20 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
             outcome = OUTCOMES[int(trial.outcome[0])]
         self._q = trial.configurations()[0]
         self._moves = int(trial.moves[0])
-        vector, obs = self._observation()
-        d_now = obs.distance_m
+        vector, d_now = self._observation()
         progress = (self._d_prev - d_now) / self._d_start if self._d_start > 0 else 0.0
         self._d_prev = d_now
         truncated = outcome == "max_moves"
         terminated = outcome is not None and not truncated
-        return vector, float(progress), terminated, truncated, self._info(obs, outcome, progress)
+        return vector, float(progress), terminated, truncated, self._info(d_now, outcome, progress)
 
-    def _info(self, obs: Observation, outcome: str | None, reward: float) -> dict[str, Any]:
-        score = (self._d_start - obs.distance_m) / self._d_start if self._d_start > 0 else 0.0
+    def _info(self, distance_m: float, outcome: str | None, reward: float) -> dict[str, Any]:
+        score = (self._d_start - distance_m) / self._d_start if self._d_start > 0 else 0.0
         return {
             "placement": self._placement,
             "target_index": self._target_index,
             "q": np.array(self._q),
-            "distance_cm": obs.distance_m * 100.0,
+            "distance_cm": distance_m * 100.0,
             "score": score,
             "moves": self._moves,
             "outcome": outcome,
@@ -202,12 +164,82 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
         }
 
 
+def observation_spaces() -> tuple[spaces.Box, spaces.Box]:
+    """The observation and action spaces of one arm (see the module docstring)."""
+    sensor_cm = SENSOR_RANGE_M * 100.0
+    low = np.array([-TARGET_CAP_CM] * 3 + [0.0] * 6, dtype=np.float32)
+    high = np.array([TARGET_CAP_CM] * 3 + [sensor_cm] * 6, dtype=np.float32)
+    actions = spaces.Box(
+        np.array([-1, 0, -1, 0, -1, 0, -1], dtype=np.float32),
+        np.ones(7, dtype=np.float32),
+        dtype=np.float32,
+    )
+    return spaces.Box(low, high, dtype=np.float32), actions
+
+
+def draw_trial(
+    rng: np.random.Generator,
+    options: dict[str, Any] | None,
+    targets: Targets,
+    split: str,
+    task_for: Callable[[int], ReachTask],
+) -> tuple[int, int, FloatArray, FloatArray]:
+    """One trial of the env: ``(placement, target index, start, target)``.
+
+    ``options`` may fix ``placement``, ``target`` (an index), ``split`` and ``start_q``; the rest
+    is drawn from ``rng``: placement and target until the target keeps the obstacle margin,
+    then a start (:meth:`ReachTask.sample_start`).
+    """
+    options = dict(options or {})
+    unknown = set(options) - set(_OPTION_KEYS)
+    if unknown:
+        raise InvalidArgument(f"unknown reset options {sorted(unknown)}; valid: {_OPTION_KEYS}")
+    split = options.get("split", split)
+    check_choice("split", split, SPLITS)
+    pool = targets.train if split == "train" else targets.test
+    placement = options.get("placement")
+    if placement is not None and (
+        isinstance(placement, bool)
+        or not isinstance(placement, int | np.integer)
+        or not 0 <= placement < N_PAPER_PLACEMENTS
+    ):
+        raise InvalidPlacement(placement, N_PAPER_PLACEMENTS)
+    index = options.get("target")
+    if index is not None and (
+        isinstance(index, bool)
+        or not isinstance(index, int | np.integer)
+        or not 0 <= index < len(pool)
+    ):
+        raise InvalidTarget(index, len(pool))
+    for _ in range(1000):
+        k = int(rng.integers(N_PAPER_PLACEMENTS)) if placement is None else int(placement)
+        i = int(rng.integers(len(pool))) if index is None else int(index)
+        task = task_for(k)
+        if task.valid_target(pool[i]):
+            break
+        if placement is not None and index is not None:
+            raise InvalidArgument(
+                f"target {i} of the {split} set lies within the obstacle margin of "
+                f"placement {k}; choose another target or placement"
+            )
+    start = options.get("start_q")
+    if start is None:
+        q = task.sample_start(rng)
+    else:
+        q, _ = task.validate_start(start, pool[i])
+    return k, i, q, pool[i].copy()
+
+
 def register() -> None:
-    """Register ``OscarReach-v0`` with Gymnasium (idempotent)."""
+    """Register ``OscarReach-v0`` with Gymnasium, with its native vector env (idempotent)."""
     if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="oscar_kit.env:OscarReachEnv")
+        gym.register(
+            id=ENV_ID,
+            entry_point="oscar_kit.env:OscarReachEnv",
+            vector_entry_point="oscar_kit.vector_env:OscarReachVectorEnv",
+        )
 
 
 register()
 
-__all__ = ["ENV_ID", "SPLITS", "OscarReachEnv", "register"]
+__all__ = ["ENV_ID", "SPLITS", "OscarReachEnv", "draw_trial", "observation_spaces", "register"]

@@ -232,7 +232,7 @@ class ReachTask:
                 seen.hand[0].copy(),
                 target_m,
                 seen.sensors_cm[0],
-                seen.move,
+                int(seen.moves[0]),
                 np.asfortranarray(seen.camera_rotation[0]),
             )
             action = validate_action(act(obs), n_ctrl, self.step_limit_rad)

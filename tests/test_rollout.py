@@ -650,3 +650,15 @@ def test_saturating_limits_in_the_task(robot: ok.Oscar6) -> None:
     assert ending.check_move(q, ending.apply(q, np.radians([0, 0, 5.0])))[0] == "illegal"
     with pytest.raises(UnknownName, match="joint-limit rule"):
         ok.ReachTask(robot, ok.Scene([]), joint_limits="soft")  # type: ignore[arg-type]
+
+
+def test_bench_sections_report_their_shape() -> None:
+    """The optional bench sections run and report what the docs read (not a timing test)."""
+    from oscar_kit.rollout.bench import batch_scaling, vector_env_rates
+
+    scaling = batch_scaling(sizes=(1, 3), repeats=1)
+    assert set(scaling["moves_per_s"]) == {"1", "3"}
+    assert all(v > 0 for row in scaling["moves_per_s"].values() for v in row.values())
+    vec = vector_env_rates(sizes=(2,), steps=2)
+    row = vec["steps_per_s"]["2"]
+    assert row["native"] > 0 and row["sync"] > 0 and row["native_over_sync"] > 0

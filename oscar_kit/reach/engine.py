@@ -44,7 +44,7 @@ from oscar_kit.reach.rules import (
 )
 from oscar_kit.world.arrays import some
 from oscar_kit.world.compiled import KERNEL_CONFIRM, KERNEL_ILLEGAL
-from oscar_kit.world.contacts import BodyPoses, check_scene_index
+from oscar_kit.world.contacts import BodyPoses, check_scene_index, concat_poses
 from oscar_kit.world.model import World
 from oscar_kit.world.motion import ALLOWED, apply_moves
 
@@ -59,7 +59,7 @@ class MoveInputs:
 
     Attributes:
         trial: Index of each row's trial in the batch, (m,).
-        move: Moves made so far (the same for every running trial).
+        moves: Moves each row's trial has made so far, (m,).
         q: Configurations [rad], (m, nq).
         hand: Hand positions [m], (m, 3).
         target: Targets [m], (m, 3).
@@ -69,7 +69,7 @@ class MoveInputs:
     """
 
     trial: IntArray
-    move: int
+    moves: IntArray
     q: FloatArray
     hand: FloatArray
     target: FloatArray
@@ -178,20 +178,13 @@ class Lockstep:
         self._q = q0.copy()
         #: The compiled move (hand mode, where it applies), else ``None``: numpy.
         self.kernel = world.kernel(rules.mode)
-        self._poses: BodyPoses | None = None
-        if self.kernel is None:
-            self._poses = self.contacts.body_poses(self._q, camera=True)
-            self._hand = self._poses.translation[:, self._hand_body]
-            self._camera = self._poses.camera_rotation
-        else:
-            self._hand, self._camera = self.kernel.poses(self._q)
+        self._hand, self._camera, self._poses = self._poses_of(self._q)
         self.start_hand = self._hand.copy()
         self._pairs = (
             self.mover.pairs_to_check(self._poses)
             if self._full_arm and self._poses is not None
             else None
         )
-        self._move = 0
         self.record = record
         self._path_q: list[list[FloatArray]] = [[q0[i].copy()] for i in range(n)] if record else []
         self._path_hand: list[list[FloatArray]] = (
@@ -202,7 +195,12 @@ class Lockstep:
     @property
     def running(self) -> bool:
         """Whether any trial is still running."""
-        return bool(len(self._idx)) and self._move < self.rules.max_moves
+        return bool(len(self._idx))
+
+    @property
+    def running_trials(self) -> IntArray:
+        """The trials still running, in increasing order."""
+        return self._idx.copy()
 
     def configurations(self) -> FloatArray:
         """Every trial's configuration now [rad], (B, nq): the current one of a running trial,
@@ -211,28 +209,42 @@ class Lockstep:
         q[self._idx] = self._q
         return q
 
-    @property
-    def move(self) -> int:
-        """Moves made so far by the trials still running."""
-        return self._move
-
     def inputs(self) -> MoveInputs:
         """What the running trials see before their next move."""
-        idx = self._idx
-        camera = self._camera
+        return self._observe(self._idx, self._q, self._hand, self._camera)
+
+    def inputs_of(self, trials: npt.ArrayLike) -> MoveInputs:
+        """What trials ``trials`` see at their configurations now (running or ended: an ended
+        trial is seen at its final configuration)."""
+        idx = np.asarray(trials, dtype=np.int64).reshape(-1)
+        q = self.configurations()[idx]
+        hand, camera, _ = self._poses_of(q)
+        return self._observe(idx, q, hand, camera)
+
+    def _poses_of(self, q: FloatArray) -> tuple[FloatArray, FloatArray | None, BodyPoses | None]:
+        """Hand positions, camera frames and (numpy path) body poses of configurations ``q``."""
+        if self.kernel is not None:
+            hand, camera = self.kernel.poses(q)
+            return hand, camera, None
+        poses = self.contacts.body_poses(q, camera=True)
+        return poses.translation[:, self._hand_body], poses.camera_rotation, poses
+
+    def _observe(
+        self, idx: IntArray, q: FloatArray, hand: FloatArray, camera: FloatArray | None
+    ) -> MoveInputs:
         if camera is None:  # body_poses(camera=True) always has it
             raise InvalidArgument("camera rotations are needed for the target offset")
         target = self.target[idx]
         if self.kernel is not None:
-            offset_cm, sensors_cm = self.kernel.observe(self._hand, camera, target, self.scene[idx])
+            offset_cm, sensors_cm = self.kernel.observe(hand, camera, target, self.scene[idx])
         else:
-            offset_cm = capped_offsets_cm(camera_offsets_m(target - self._hand, camera))
-            sensors_cm = self.world.sensors.read_cm(self._hand, self.scene[idx])
+            offset_cm = capped_offsets_cm(camera_offsets_m(target - hand, camera))
+            sensors_cm = self.world.sensors.read_cm(hand, self.scene[idx])
         return MoveInputs(
             trial=idx,
-            move=self._move,
-            q=self._q,
-            hand=self._hand,
+            moves=self.moves[idx],
+            q=q,
+            hand=hand,
             target=target,
             camera_rotation=camera,
             offset_cm=offset_cm,
@@ -293,13 +305,73 @@ class Lockstep:
             self._camera = self._poses.camera_rotation
         else:
             self._hand, self._camera = hand_to[ok], camera_to[ok]
-        self._move += 1
         if self.record:
             for row, i in enumerate(self._idx.tolist()):
                 self._path_q[i].append(self._q[row].copy())
                 self._path_hand[i].append(self._hand[row].copy())
-        if not self.running:
-            self.final_q[self._idx] = self._q
+        # Trials that have made all their moves end here ("max_moves").
+        spent = self.moves[self._idx] >= self.rules.max_moves
+        if some(spent):
+            done = self._idx[spent]
+            self.outcome[done] = CODE_MAX_MOVES
+            self.final_q[done] = self._q[spent]
+            self._keep(np.flatnonzero(~spent))
+
+    def _keep(self, rows: IntArray) -> None:
+        """Keep only running rows ``rows`` (positions in the running state)."""
+        self._idx, self._q = self._idx[rows], self._q[rows]
+        self._hand = self._hand[rows]
+        if self._camera is not None:
+            self._camera = self._camera[rows]
+        if self._poses is not None:
+            self._poses = self._poses.take(rows)
+
+    def restart(
+        self,
+        trials: npt.ArrayLike,
+        start_q: FloatArray,
+        target: FloatArray,
+        scene: npt.ArrayLike,
+    ) -> None:
+        """Start new trials in the slots ``trials`` of trials that have ended (an env's reset).
+
+        Raises:
+            InvalidArgument: A slot's trial is still running, or the arrays do not match.
+            InvalidConfiguration: A start is out of limits or in contact.
+        """
+        idx = np.asarray(trials, dtype=np.int64).reshape(-1)
+        q0 = self.world.kinematics.validate(start_q)
+        t = np.asarray(target, dtype=np.float64)
+        sc = check_scene_index(scene, len(self.world.scenes))
+        if q0.shape[0] != len(idx) or t.shape != (len(idx), 3) or sc.shape != (len(idx),):
+            raise InvalidArgument("restart needs one start, target and scene per slot")
+        if np.isin(idx, self._idx).any():
+            raise InvalidArgument("restart: a slot's trial is still running")
+        check_starts(self.world, self.rules, q0, sc, self.trial_ids[idx])
+        self.start_q[idx], self.target[idx], self.scene[idx] = q0, t, sc
+        self.outcome[idx] = CODE_MAX_MOVES
+        self.moves[idx] = 0
+        self.final_q[idx] = q0
+        for i in idx.tolist():
+            self.blocked_q[i] = None
+        hand, camera, poses = self._poses_of(q0)
+        self.start_hand[idx] = hand
+        if self.record:
+            for row, i in enumerate(idx.tolist()):
+                self._path_q[i] = [q0[row].copy()]
+                self._path_hand[i] = [hand[row].copy()]
+        if self._full_arm and poses is not None:
+            extra = self.mover.pairs_to_check(poses)
+            base = np.arange(0) if self._pairs is None else self._pairs
+            self._pairs = np.union1d(base, extra).astype(np.int64)
+        order = np.argsort(np.concatenate([self._idx, idx]), kind="stable")
+        self._idx = np.concatenate([self._idx, idx])[order]
+        self._q = np.concatenate([self._q, q0])[order]
+        self._hand = np.concatenate([self._hand, hand])[order]
+        if self._camera is not None and camera is not None:
+            self._camera = np.concatenate([self._camera, camera])[order]
+        if self._poses is not None and poses is not None:
+            self._poses = concat_poses(self._poses, poses).take(order)
 
     def _kernel_move(
         self, q_from: FloatArray, dq: FloatArray, scene: IntArray

@@ -133,6 +133,11 @@ def trial_scores(
     return scores(d0.reshape(n), d1.reshape(n)), d0.reshape(n), d1.reshape(n)
 
 
+def row_distances(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``float(np.linalg.norm(a[i] - b[i]))`` for every row, shape (n,) [the inputs' unit]."""
+    return _norms(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64))
+
+
 def _norms(d: FloatArray) -> FloatArray:
     """``np.linalg.norm`` of each row, as one call per row computes it (compiled if it can)."""
     from oscar_kit.world.compiled import row_norms

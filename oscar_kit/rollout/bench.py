@@ -219,6 +219,95 @@ def run_bench(
     return out
 
 
+def vector_env_rates(
+    sizes: Sequence[int] = (1, 64, 1024), steps: int = 60, seed: int = 0
+) -> dict[str, Any]:
+    """Env steps per CPU-second of the native vector env and of ``SyncVectorEnv`` per N.
+
+    Both run the same random actions (moving, never stopping) from the same seed, with
+    autoreset; the first step is not timed.
+    """
+    import gymnasium as gym
+
+    import oscar_kit.env  # noqa: F401  (registers OscarReach-v0)
+
+    out: dict[str, Any] = {"steps_per_s": {}, "steps": steps}
+    for n in sizes:
+        rng = np.random.default_rng(seed)
+        actions = rng.uniform(-1.0, 1.0, size=(steps + 1, n, 7)).astype(np.float32)
+        actions[..., 1:6:2] = np.abs(actions[..., 1:6:2])
+        actions[..., 6] = -1.0
+        row: dict[str, float] = {}
+        for label, mode in (("native", "vector_entry_point"), ("sync", "sync")):
+            env = gym.make_vec("OscarReach-v0", num_envs=n, vectorization_mode=mode)
+            env.reset(seed=seed)
+            env.step(actions[0])
+            cpu = time.process_time()
+            for k in range(1, steps + 1):
+                env.step(actions[k])
+            row[label] = steps * n / (time.process_time() - cpu)
+            env.close()
+        row["native_over_sync"] = row["native"] / row["sync"]
+        out["steps_per_s"][str(n)] = row
+    return out
+
+
+def batch_scaling(
+    sizes: Sequence[int] = (1, 8, 64, 512, 4096), seed: int = 0, repeats: int = 3
+) -> dict[str, Any]:
+    """Hand-mode arm-moves per CPU-second of the numpy and the compiled lock-step per batch
+    size B (same trials and networks per B; medians of ``repeats`` runs)."""
+    robot = Oscar6()
+    engines: dict[str, BatchedBackend] = {"batched": BatchedBackend(robot, kernel="numpy")}
+    try:
+        compiled = BatchedBackend(robot, kernel="compiled", chunk_size=max(sizes))
+        compiled.world.kernel("hand")
+        engines["compiled"] = compiled
+    except DependencyNotInstalled:
+        pass
+    engines["batched"].chunk_size = max(sizes)
+    out: dict[str, Any] = {"moves_per_s": {}}
+    for b in sizes:
+        trials = single_scene_batch(robot, b, placement=BENCH_PLACEMENT, seed=seed)
+        w_in, w_out = moving_networks(np.random.default_rng(seed), b)
+        row = {}
+        for name, backend in engines.items():
+            run = partial(backend.run, w_in, w_out, trials, mode="hand")
+            run()
+            row[name] = statistics.median(_rate(run)[0] for _ in range(repeats))
+        out["moves_per_s"][str(b)] = row
+    return out
+
+
+def evolution_walls(
+    modes: Sequence[str] = MODES, workers: Sequence[int] = (1, 2), generations: int = 200
+) -> dict[str, Any]:
+    """Wall time [s] of one paper primary run (``generations``, seed 2, no final protocol) per
+    mode and number of rollout workers; the run's history is the same for every count."""
+    import tempfile
+
+    from oscar_kit.evolution import EvolutionConfig, EvolutionRun
+
+    out: dict[str, Any] = {"generations": generations, "wall_s": {}}
+    for mode in modes:
+        row = {}
+        for w in workers:
+            config = EvolutionConfig(
+                generations=generations,
+                seed=2,
+                mode=check_mode(mode),
+                workers=w,
+                final_protocol=False,
+                checkpoint_every=generations,
+            )
+            with tempfile.TemporaryDirectory() as tmp:
+                started = time.perf_counter()
+                EvolutionRun(config, f"{tmp}/run", progress=False).run()
+                row[str(w)] = time.perf_counter() - started
+        out["wall_s"][mode] = row
+    return out
+
+
 def format_table(report: dict[str, Any]) -> str:
     """A plain-text table of :func:`run_bench`'s report."""
     lines = [
@@ -244,6 +333,24 @@ def format_table(report: dict[str, Any]) -> str:
         lines.append(f"MuJoCo not measured: {report['mujoco_note']}")
     if report.get("compiled_note"):
         lines.append(f"compiled move not measured: {report['compiled_note']}")
+    if "vector_env" in report:
+        lines.append("vector env, env steps per CPU-second:")
+        for n, row in report["vector_env"]["steps_per_s"].items():
+            lines.append(
+                f"  N = {n:>5s}: native {row['native']:10.0f}   SyncVectorEnv {row['sync']:10.0f}"
+                f"   ratio {row['native_over_sync']:6.1f}"
+            )
+    if "scaling" in report:
+        lines.append("hand mode, arm-moves per CPU-second by batch size:")
+        for b, row in report["scaling"]["moves_per_s"].items():
+            cells = "   ".join(f"{k} {v:10.0f}" for k, v in row.items())
+            lines.append(f"  B = {b:>5s}: {cells}")
+    if "evolution" in report:
+        ev = report["evolution"]
+        lines.append(f"one {ev['generations']}-generation paper primary run, wall [s]:")
+        for mode, row in ev["wall_s"].items():
+            cells = "   ".join(f"{w} worker(s) {t:6.1f}" for w, t in row.items())
+            lines.append(f"  {mode:9s}: {cells}")
     return "\n".join(lines)
 
 

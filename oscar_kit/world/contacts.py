@@ -385,6 +385,19 @@ class BatchContacts:
         return floor, touch
 
 
+def concat_poses(a: BodyPoses, b: BodyPoses) -> BodyPoses:
+    """The rows of ``a`` then those of ``b`` (camera frames kept if both have them)."""
+    camera = None
+    if a.camera_rotation is not None and b.camera_rotation is not None:
+        camera = np.concatenate([a.camera_rotation, b.camera_rotation])
+    return BodyPoses(
+        np.concatenate([a.rotation, b.rotation]),
+        np.concatenate([a.translation, b.translation]),
+        np.concatenate([a.half_axis, b.half_axis]),
+        camera,
+    )
+
+
 def check_scene_index(scene: npt.ArrayLike, n_scenes: int) -> IntArray:
     """Scene (placement) indices as int64, or raise listing the valid range."""
     arr = np.asarray(scene)
@@ -401,4 +414,5 @@ __all__ = [
     "BatchContacts",
     "BodyPoses",
     "check_scene_index",
+    "concat_poses",
 ]

@@ -45,8 +45,8 @@ import numpy as np
 import numpy.typing as npt
 
 from oscar_kit.errors import InvalidArgument
-from oscar_kit.network import sigmoid
-from oscar_kit.sane import HierarchicalSANE, NetworkBatch, SANEParams, SANEState
+from oscar_kit.network import decode_neurons, sigmoid
+from oscar_kit.sane import GenomeBatch, HierarchicalSANE, SANEParams, SANEState
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -449,7 +449,7 @@ def evolve_balancer(
             f"params.n_units must be {N_INPUTS + N_OUTPUTS} ({N_INPUTS} inputs, {N_OUTPUTS} "
             f"outputs), got {p.n_units}"
         )
-    sane = HierarchicalSANE(p, n_inputs=N_INPUTS)
+    sane = HierarchicalSANE(p)
     state: SANEState = sane.init(np.random.default_rng([run_seed, 0, 0]))
     attempts = 0
     best = (-1, np.zeros((p.n_hidden, N_INPUTS)), np.zeros((N_OUTPUTS, p.n_hidden)))
@@ -458,16 +458,17 @@ def evolve_balancer(
         if formation == "random":
             blueprints = _random_blueprints(p, np.random.default_rng([run_seed, g, 3]))
             state = dataclasses.replace(state, blueprints=blueprints)
-        nets: NetworkBatch = sane.ask(state)
-        n = len(nets)
+        genomes: GenomeBatch = sane.ask(state)
+        w_in, w_out = decode_neurons(genomes.labels, genomes.weights, N_INPUTS, N_OUTPUTS)
+        n = len(genomes)
         if start == "random":
             starts = random_starts(np.random.default_rng([run_seed, g, 2]), n)
         else:
             starts = np.zeros((n, 4))
-        steps = balance(nets.w_in, nets.w_out, starts, limit)
+        steps = balance(w_in, w_out, starts, limit)
         top = int(np.argmax(steps))
         if steps[top] > best[0]:
-            best = (int(steps[top]), nets.w_in[top].copy(), nets.w_out[top].copy())
+            best = (int(steps[top]), w_in[top].copy(), w_out[top].copy())
         won = np.flatnonzero(steps >= limit)
         if won.size:
             first = int(won[0])
@@ -480,8 +481,8 @@ def evolve_balancer(
                 start,
                 formation,
                 limit,
-                nets.w_in[first],
-                nets.w_out[first],
+                w_in[first],
+                w_out[first],
             )
         attempts += n
         if attempts >= budget:

@@ -293,10 +293,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     import json
 
-    from oscar_kit.rollout.bench import format_table, run_bench
+    from oscar_kit.bench.rollout import format_table, run_bench
 
     report = run_bench(n_trials=args.trials, repeats=args.repeats, mujoco=not args.no_mujoco)
-    from oscar_kit.rollout.bench import batch_scaling, one_core, vector_env_rates
+    from oscar_kit.bench.rollout import batch_scaling, one_core, vector_env_rates
 
     with one_core():
         if args.vector or args.all:
@@ -304,7 +304,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         if args.scaling or args.all:
             report["scaling"] = batch_scaling()
     if args.evolution or args.all:
-        from oscar_kit.rollout.bench import evolution_walls
+        from oscar_kit.bench.rollout import evolution_walls
 
         report["evolution"] = evolution_walls()
     print(json.dumps(report) if args.json else format_table(report))

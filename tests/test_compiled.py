@@ -7,9 +7,10 @@ import pytest
 
 import oscar_kit as ok
 from baselines import DLSController
+from oscar_kit.bench.workloads import moving_networks, protocol_batch
 from oscar_kit.errors import DependencyNotInstalled
 from oscar_kit.evaluation import protocol_trials
-from oscar_kit.rollout import BatchedBackend, BatchResult, moving_networks, protocol_batch
+from oscar_kit.rollout import BatchedBackend, BatchResult
 from oscar_kit.world import World
 from oscar_kit.world.compiled import HAVE_NUMBA, row_norms
 

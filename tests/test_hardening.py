@@ -171,7 +171,9 @@ def _start_with_workers(tmp_path: Path, name: str) -> tuple[subprocess.Popen[str
             break
         time.sleep(0.2)
     assert len(kids) >= 2, "the worker pool did not start"
-    time.sleep(2.0)  # a few generations
+    # A worker starts in about 2-3 s here (it imports the toolkit, Pinocchio and numba and
+    # loads the compiled move); then a few generations of this tiny run follow.
+    time.sleep(6.0)
     return proc, kids
 
 

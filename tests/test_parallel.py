@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from oscar_kit.bench.workloads import moving_networks, protocol_batch
 from oscar_kit.evolution import EvolutionConfig, EvolutionRun
 from oscar_kit.reach import ReachRules
-from oscar_kit.rollout import BatchedBackend, ProcessBackend, TrialBatch, moving_networks
-from oscar_kit.rollout.workloads import protocol_batch
+from oscar_kit.rollout import BatchedBackend, ProcessBackend, TrialBatch
 from oscar_kit.sane import SANEParams
 
 from .conftest import run_ray_script
@@ -46,8 +46,8 @@ def test_process_backend_equals_batched(robot, workload, mode) -> None:
 
 _RAY_CHILD = """
 import json, numpy as np, ray, oscar_kit as ok
-from oscar_kit.rollout import BatchedBackend, RayBackend, moving_networks
-from oscar_kit.rollout.workloads import protocol_batch
+from oscar_kit.bench.workloads import moving_networks, protocol_batch
+from oscar_kit.rollout import BatchedBackend, RayBackend
 robot = ok.Oscar6()
 trials = protocol_batch(robot, seed=1).take(np.arange(300))
 w_in, w_out = moving_networks(np.random.default_rng(4), len(trials))

@@ -25,6 +25,7 @@ import pytest
 import trimesh
 
 import oscar_kit as ok
+from oscar_kit.bench.workloads import moving_networks, protocol_batch, random_networks
 from oscar_kit.controller import TwoStageController
 from oscar_kit.errors import InvalidArgument, InvalidConfiguration, UnknownMode, UnknownName
 from oscar_kit.network import ControllerNetwork, decode_neurons
@@ -36,9 +37,6 @@ from oscar_kit.rollout import (
     SerialBackend,
     TrialBatch,
     make_backend,
-    moving_networks,
-    protocol_batch,
-    random_networks,
     run_secondary,
 )
 from oscar_kit.task import OUTCOMES
@@ -57,17 +55,17 @@ ROLLOUT_MODULES = [
     "oscar_kit.world.arrays",
     "oscar_kit.rollout.base",
     "oscar_kit.rollout.batched",
-    "oscar_kit.rollout.bench",
+    "oscar_kit.bench.rollout",
     "oscar_kit.world.contacts",
     "oscar_kit.world.geometry",
     "oscar_kit.world.kinematics",
     "oscar_kit.world.motion",
-    "oscar_kit.rollout.mujoco_reference",
+    "oscar_kit.bench.mujoco_reference",
     "oscar_kit.rollout.registry",
     "oscar_kit.rollout.secondary",
     "oscar_kit.world.sensors",
     "oscar_kit.rollout.serial",
-    "oscar_kit.rollout.workloads",
+    "oscar_kit.bench.workloads",
     "oscar_kit.world",
     "oscar_kit.world.model",
     "oscar_kit.reach",
@@ -75,6 +73,8 @@ ROLLOUT_MODULES = [
     "oscar_kit.reach.episode",
     "oscar_kit.reach.results",
     "oscar_kit.reach.rules",
+    "oscar_kit.reach.starts",
+    "oscar_kit.world.compiled",
 ]
 
 
@@ -319,7 +319,7 @@ def test_benchmark_workload_equal_serial(
     robot: ok.Oscar6, serial: SerialBackend, batched: BatchedBackend, mode: str
 ) -> None:
     """The benchmark's trials: one box, networks that keep moving into it and the floor."""
-    from oscar_kit.rollout.workloads import single_scene_batch
+    from oscar_kit.bench.workloads import single_scene_batch
 
     batch = single_scene_batch(robot, 60)
     w_in, w_out = moving_networks(np.random.default_rng(0), 60)
@@ -471,8 +471,8 @@ def test_decoded_sane_networks_run(
 # ---------------------------------------------------------------------------- MuJoCo and bench
 def test_mujoco_reference_model(robot: ok.Oscar6, rng: np.random.Generator) -> None:
     pytest.importorskip("mujoco")
-    from oscar_kit.rollout.mujoco_reference import MujocoReference
-    from oscar_kit.rollout.workloads import single_scene_batch
+    from oscar_kit.bench.mujoco_reference import MujocoReference
+    from oscar_kit.bench.workloads import single_scene_batch
 
     for mode in ok.MODES:
         reference = MujocoReference(robot, mode=mode)
@@ -487,7 +487,7 @@ def test_mujoco_reference_model(robot: ok.Oscar6, rng: np.random.Generator) -> N
 
 
 def test_bench_report(capsys: pytest.CaptureFixture[str]) -> None:
-    from oscar_kit.rollout import bench
+    from oscar_kit.bench import rollout as bench
 
     report = bench.run_bench(n_trials=6, serial_trials=3, repeats=1, mujoco=False, pin_cpu=False)
     assert set(report["modes"]) == set(ok.MODES)
@@ -654,7 +654,7 @@ def test_saturating_limits_in_the_task(robot: ok.Oscar6) -> None:
 
 def test_bench_sections_report_their_shape() -> None:
     """The optional bench sections run and report what the docs read (not a timing test)."""
-    from oscar_kit.rollout.bench import batch_scaling, vector_env_rates
+    from oscar_kit.bench.rollout import batch_scaling, vector_env_rates
 
     scaling = batch_scaling(sizes=(1, 3), repeats=1)
     assert set(scaling["moves_per_s"]) == {"1", "3"}

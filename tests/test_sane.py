@@ -251,16 +251,16 @@ def test_state_serialisation_round_trip(small, tmp_path) -> None:
         state.neuron_weights[0, 0] = 1.0  # states are replaced, never mutated
 
 
-def test_ask_builds_one_network_per_blueprint(small) -> None:
+def test_ask_gives_one_genome_per_blueprint(small) -> None:
     state = small.init(np.random.default_rng(0))
-    nets = small.ask(state)
-    assert len(nets) == 20 and nets.w_in.shape == (20, 8, 9) and nets.w_out.shape == (20, 7, 8)
+    genomes = small.ask(state)
+    assert len(genomes) == 20 and genomes.labels.shape == (20, 8, 6)
+    assert not hasattr(genomes, "w_in")  # SANE knows labels, not what they connect
     i = 7
-    w_in, w_out = decode_neurons(
-        state.neuron_labels[state.blueprints[i]], state.neuron_weights[state.blueprints[i]]
-    )
-    np.testing.assert_array_equal(nets.w_in[i], w_in)
-    np.testing.assert_array_equal(nets.w_out[i], w_out)
+    np.testing.assert_array_equal(genomes.labels[i], state.neuron_labels[state.blueprints[i]])
+    np.testing.assert_array_equal(genomes.weights[i], state.neuron_weights[state.blueprints[i]])
+    w_in, w_out = decode_neurons(genomes.labels, genomes.weights)
+    assert w_in.shape == (20, 8, 9) and w_out.shape == (20, 7, 8)
 
 
 def test_params_validation() -> None:
@@ -288,8 +288,9 @@ def test_sane_improves_a_deterministic_problem() -> None:
     x = rng.uniform(-10, 10, (32, 9))
     y = np.tanh(x[:, :7] / 5)
 
-    def fitness(nets, generation):
-        out = forward(nets.w_in[:, None], nets.w_out[:, None], x[None])
+    def fitness(genomes, generation):
+        w_in, w_out = decode_neurons(genomes.labels, genomes.weights)
+        out = forward(w_in[:, None], w_out[:, None], x[None])
         return -np.mean((out - y) ** 2, axis=(1, 2))
 
     seen = []
@@ -317,8 +318,8 @@ def test_offspring_mutation_keeps_every_parent_intact() -> None:
         np.testing.assert_array_equal(new.neuron_labels[kept], state.neuron_labels[kept])
         top = ranking(f)[:4]
         old_nets, new_nets = sane.ask(state), sane.ask(new)
-        np.testing.assert_array_equal(new_nets.w_in[top], old_nets.w_in[top])
-        np.testing.assert_array_equal(new_nets.w_out[top], old_nets.w_out[top])
+        np.testing.assert_array_equal(new_nets.labels[top], old_nets.labels[top])
+        np.testing.assert_array_equal(new_nets.weights[top], old_nets.weights[top])
         state = new
     # The paper's rule mutates below the breeders in place: some kept neuron changes.
     paper = HierarchicalSANE(SANEParams(n_neurons=100, n_blueprints=20, n_hidden=8, n_genes=6))
@@ -336,8 +337,10 @@ def test_decoding_of_other_widths() -> None:
     w_in, w_out = decode_neurons(labels, weights, n_inputs=4, n_outputs=3)
     np.testing.assert_array_equal(w_in, [[1, 0, 0, 0], [0, 5, 6, 7]])
     np.testing.assert_array_equal(w_out, [[2, 0], [3, 0], [4, 8]])
-    sane = HierarchicalSANE(SANEParams(n_neurons=40, n_blueprints=10, n_units=7), n_inputs=4)
+    sane = HierarchicalSANE(SANEParams(n_neurons=40, n_blueprints=10, n_units=7))
     batch = sane.ask(sane.init(np.random.default_rng(0)))
-    assert batch.w_in.shape == (10, 16, 4) and batch.w_out.shape == (10, 3, 16)
-    with pytest.raises(InvalidArgument, match="n_inputs must be in 1..6"):
-        HierarchicalSANE(SANEParams(n_units=7), n_inputs=7)
+    assert batch.labels.max() <= 6
+    w_in, w_out = decode_neurons(batch.labels, batch.weights, n_inputs=4, n_outputs=3)
+    assert w_in.shape == (10, 16, 4) and w_out.shape == (10, 3, 16)
+    with pytest.raises(InvalidArgument, match="gene labels must be in 0..5"):
+        decode_neurons(batch.labels, batch.weights, n_inputs=4, n_outputs=2)

@@ -13,6 +13,7 @@ import numpy as np
 
 import oscar_kit as ok
 from oscar_kit.evolution import EvolutionConfig, EvolutionRun
+from oscar_kit.network import decode_neurons
 from oscar_kit.recipes import get_recipe, recipe_config
 from oscar_kit.sane import HierarchicalSANE, SANEParams
 from oscar_kit.sweep import Sweep
@@ -21,15 +22,17 @@ small = ok.tutorial_budget() == "small"
 
 # %% [markdown]
 # ## Ask / tell
-# `ask` builds one network per blueprint; `tell` takes their fitness (NaN = failed) and returns
-# the next generation's state. States are replaced, never modified.
+# `ask` gives one genome per blueprint (its hidden neurons' label and weight genes; the network
+# module decodes them into weight matrices); `tell` takes their fitness (NaN = failed) and
+# returns the next generation's state. States are replaced, never modified.
 
 # %%
 sane = HierarchicalSANE()
 state = sane.init(np.random.default_rng(0))
-networks = sane.ask(state)
-print(len(networks), "networks; weights in", networks.w_in.shape, "out", networks.w_out.shape)
-state = sane.tell(state, np.random.default_rng(1).random(len(networks)), np.random.default_rng(2))
+genomes = sane.ask(state)
+w_in, w_out = decode_neurons(genomes.labels, genomes.weights)
+print(len(genomes), "networks; weights in", w_in.shape, "out", w_out.shape)
+state = sane.tell(state, np.random.default_rng(1).random(len(genomes)), np.random.default_rng(2))
 print("generation", state.generation)
 
 # %% [markdown]

@@ -28,6 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 from oscar_kit import cartpole as cp
+from oscar_kit.network import decode_neurons
 from oscar_kit.sane import HierarchicalSANE
 
 MAX_ATTEMPTS = 100_000
@@ -45,22 +46,23 @@ class Run:
 def random_search(seed: int, start: str) -> Run:
     """Draw a fresh first-generation population (SANE's initial distribution) every generation
     until one network balances: what the attempts would be without any learning."""
-    sane = HierarchicalSANE(cp.paper_params(), n_inputs=cp.N_INPUTS)
+    sane = HierarchicalSANE(cp.paper_params())
     attempts, g = 0, 0
     while attempts < MAX_ATTEMPTS:
-        nets = sane.ask(sane.init(np.random.default_rng([seed, g, 4])))
-        n = len(nets)
+        genomes = sane.ask(sane.init(np.random.default_rng([seed, g, 4])))
+        w_in, w_out = decode_neurons(genomes.labels, genomes.weights, cp.N_INPUTS, cp.N_OUTPUTS)
+        n = len(genomes)
         starts = (
             cp.random_starts(np.random.default_rng([seed, g, 2]), n)
             if start == "random"
             else np.zeros((n, 4))
         )
-        steps = cp.balance(nets.w_in, nets.w_out, starts)
+        steps = cp.balance(w_in, w_out, starts)
         won = np.flatnonzero(steps >= cp.SUCCESS_STEPS)
         g += 1
         if won.size:
             i = int(won[0])
-            score = cp.generalization(nets.w_in[i], nets.w_out[i])
+            score = cp.generalization(w_in[i], w_out[i])
             return Run(seed, True, attempts + i + 1, g, score)
         attempts += n
     return Run(seed, False, attempts, g, None)

@@ -6,8 +6,9 @@ results, trial by trial: each runs the one move loop of :mod:`oscar_kit.reach.en
 :class:`BatchedBackend` is the fast one; :func:`run_secondary` runs the secondary stage of
 design §6 on any of them.
 
-The batched world (kinematics, contacts, sensors, the move rule) lives in :mod:`oscar_kit.world`;
-its names are still importable from here, with a :class:`DeprecationWarning`.
+The batched world (kinematics, contacts, sensors, the move rule) lives in :mod:`oscar_kit.world`
+and the benchmark workloads in :mod:`oscar_kit.bench.workloads`; their names are still
+importable from here, with a :class:`DeprecationWarning`.
 """
 
 from __future__ import annotations
@@ -32,7 +33,6 @@ from oscar_kit.rollout.parallel import ProcessBackend, RayBackend, WorkerSpec
 from oscar_kit.rollout.registry import BACKENDS, make_backend
 from oscar_kit.rollout.secondary import SecondaryResult, handoff, run_secondary
 from oscar_kit.rollout.serial import MatrixController, SerialBackend
-from oscar_kit.rollout.workloads import moving_networks, protocol_batch, random_networks
 
 #: Names that moved to :mod:`oscar_kit.world`, and their new modules.
 _MOVED = {
@@ -42,6 +42,9 @@ _MOVED = {
     "Pose": "oscar_kit.world.kinematics",
     "MoveChecker": "oscar_kit.world.motion",
     "BatchSensors": "oscar_kit.world.sensors",
+    "moving_networks": "oscar_kit.bench.workloads",
+    "protocol_batch": "oscar_kit.bench.workloads",
+    "random_networks": "oscar_kit.bench.workloads",
 }
 
 
@@ -76,8 +79,5 @@ __all__ = [
     "check_networks",
     "handoff",
     "make_backend",
-    "moving_networks",
-    "protocol_batch",
-    "random_networks",
     "run_secondary",
 ]

@@ -15,7 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from oscar_kit.controller import Action, Observation, decode_action
-from oscar_kit.network import ControllerNetwork, forward
+from oscar_kit.network import forward
 from oscar_kit.reach.results import BatchResult
 from oscar_kit.reach.rules import OUTCOMES, ReachRules
 from oscar_kit.robot import Oscar6
@@ -29,7 +29,7 @@ FloatArray = npt.NDArray[np.float64]
 
 
 class MatrixController:
-    """A 9-16-7 network given by its weight matrices, for step limits that are not a stage's.
+    """A 9-16-7 network given by its weight matrices, at any step limit.
 
     It acts exactly as :meth:`ControllerNetwork.act` with ``step_limit_deg`` in place of the
     stage's limit.
@@ -87,7 +87,6 @@ class SerialBackend(RolloutBackend):
         n = len(trials)
         wi, wo = check_networks(w_in, w_out, n)
         placement = check_scene_index(trials.placement, len(self.scenes))
-        stage = rules.stage
         outcome = np.zeros(n, dtype=np.int64)
         score = np.zeros(n)
         final_cm = np.zeros(n)
@@ -96,11 +95,8 @@ class SerialBackend(RolloutBackend):
         final_q = np.zeros((n, self.robot.nq))
         for i in range(n):
             task = self.task(int(placement[i]), rules)
-            controller: ControllerNetwork | MatrixController
-            if stage is not None:
-                controller = ControllerNetwork.from_matrices(wi[i], wo[i], stage)
-            else:
-                controller = MatrixController(wi[i], wo[i], rules.step_limit_deg)
+            # The rules' step limit, whatever stage it is: no stage is guessed from a number.
+            controller = MatrixController(wi[i], wo[i], rules.step_limit_deg)
             ep = task.rollout(controller, trials.start_q[i], trials.target[i])
             outcome[i] = OUTCOMES.index(ep.outcome)
             score[i] = ep.score

@@ -16,9 +16,11 @@ replacing the worst 40%.
 Neurons live in fixed slots: children overwrite the slots of the worst neurons, so a blueprint's
 pointer keeps meaning the same neuron unless that neuron was replaced.
 
-The interface is ask/tell: ``ask(state)`` builds the generation's networks,
-``tell(state, fitness, rng)`` returns the next state; a NaN fitness is a failed evaluation and
-ranks below every number.
+The interface is ask/tell: ``ask(state)`` gives the generation's genomes (each blueprint's
+hidden neurons as (label, weight) genes), ``tell(state, fitness, rng)`` returns the next state;
+a NaN fitness is a failed evaluation and ranks below every number. SANE knows only labels, not
+what they connect: turning genomes into weight matrices is the network's business
+(:func:`oscar_kit.network.decode_neurons`, which knows which labels are inputs).
 """
 
 from __future__ import annotations
@@ -29,9 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.controller import N_INPUTS
 from oscar_kit.errors import InvalidArgument
-from oscar_kit.network import ControllerNetwork, decode_neurons
 from oscar_kit.sane.operators import (
     choose_mates,
     mutate_labels,
@@ -49,27 +49,19 @@ IntArray = npt.NDArray[np.int64]
 
 
 @dataclass(frozen=True, eq=False)
-class NetworkBatch:
-    """The networks of one generation, one per blueprint.
+class GenomeBatch:
+    """The genomes of one generation, one network (blueprint) each.
 
     Attributes:
-        labels: Gene labels, shape (n_blueprints, n_hidden, n_genes).
+        labels: Gene labels of each network's hidden neurons, (n_blueprints, n_hidden, n_genes).
         weights: Gene weights, same shape.
-        w_in: Input-to-hidden weights, shape (n_blueprints, n_hidden, n_inputs).
-        w_out: Hidden-to-output weights, shape (n_blueprints, n_outputs, n_hidden).
     """
 
     labels: IntArray
     weights: FloatArray
-    w_in: FloatArray
-    w_out: FloatArray
 
     def __len__(self) -> int:
         return len(self.labels)
-
-    def network(self, index: int, stage: str = "primary") -> ControllerNetwork:
-        """Network ``index`` as a :class:`ControllerNetwork`."""
-        return ControllerNetwork(self.labels[index], self.weights[index], stage)
 
 
 @dataclass(frozen=True)
@@ -80,30 +72,18 @@ class Generation:
     fitness: FloatArray
     best_index: int
     state: SANEState
-    networks: NetworkBatch
+    networks: GenomeBatch
 
 
 class HierarchicalSANE:
     """Hierarchical SANE with the parameters ``params`` (defaults of the reach task).
 
     Args:
-        params: Sizes and rates.
-        n_inputs: How many of the ``params.n_units`` labels are inputs; the rest are outputs
-            (9 of 16 for the 9-16-7 controller; another task, such as the pole-balancing
-            check in :mod:`oscar_kit.cartpole`, sets its own).
+        params: Sizes and rates (``n_units`` is how many distinct labels a gene can have).
     """
 
-    def __init__(self, params: SANEParams | None = None, *, n_inputs: int = N_INPUTS) -> None:
+    def __init__(self, params: SANEParams | None = None) -> None:
         self.params = SANEParams() if params is None else params
-        if isinstance(n_inputs, bool) or not isinstance(n_inputs, int):
-            raise InvalidArgument(f"n_inputs must be an integer, got {n_inputs!r}")
-        if not 1 <= n_inputs < self.params.n_units:
-            raise InvalidArgument(
-                f"n_inputs must be in 1..{self.params.n_units - 1} (n_units = "
-                f"{self.params.n_units} labels are inputs then outputs), got {n_inputs}"
-            )
-        self.n_inputs = n_inputs
-        self.n_outputs = self.params.n_units - n_inputs
 
     # ------------------------------------------------------------------ ask / tell
     def init(self, rng: np.random.Generator) -> SANEState:
@@ -124,12 +104,11 @@ class HierarchicalSANE:
             np.zeros(p.n_blueprints),
         )
 
-    def ask(self, state: SANEState) -> NetworkBatch:
-        """The networks of ``state``'s blueprints (deterministic: no randomness needed)."""
+    def ask(self, state: SANEState) -> GenomeBatch:
+        """The genomes of ``state``'s blueprints (deterministic: no randomness needed)."""
         labels = state.neuron_labels[state.blueprints]
         weights = state.neuron_weights[state.blueprints]
-        w_in, w_out = decode_neurons(labels, weights, self.n_inputs, self.n_outputs)
-        return NetworkBatch(labels, weights, w_in, w_out)
+        return GenomeBatch(labels, weights)
 
     def tell(self, state: SANEState, fitness: npt.ArrayLike, rng: np.random.Generator) -> SANEState:
         """The next generation, given each blueprint's network fitness (NaN = failure)."""
@@ -219,7 +198,7 @@ class HierarchicalSANE:
     # ------------------------------------------------------------------ loop
     def run(
         self,
-        evaluate: Callable[[NetworkBatch, int], npt.ArrayLike],
+        evaluate: Callable[[GenomeBatch, int], npt.ArrayLike],
         generations: int,
         seed: int,
         *,
@@ -229,7 +208,7 @@ class HierarchicalSANE:
         """Evolve for ``generations`` generations.
 
         Args:
-            evaluate: ``evaluate(networks, generation) -> fitness`` (one per network).
+            evaluate: ``evaluate(genomes, generation) -> fitness`` (one per network).
             generations: Number of generations to run (from ``state``'s generation on).
             seed: Seed of the run; generation ``g`` breeds with
                 ``default_rng([seed, g, 1])``, the first population comes from
@@ -250,4 +229,4 @@ class HierarchicalSANE:
         return state
 
 
-__all__ = ["Generation", "HierarchicalSANE", "NetworkBatch"]
+__all__ = ["Generation", "GenomeBatch", "HierarchicalSANE"]

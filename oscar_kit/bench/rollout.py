@@ -12,15 +12,15 @@ reference), ``compiled`` (lock-step with the compiled hand-mode move of
 not measured) and ``mujoco``.
 
 The workload: ``n_trials`` trials in paper placement 2 (training targets valid there, seeded
-starts, :func:`~oscar_kit.rollout.workloads.single_scene_batch`), the box MuJoCo's model gets,
-with :func:`~oscar_kit.rollout.workloads.moving_networks`, which move until they hit a limit,
+starts, :func:`~oscar_kit.bench.workloads.single_scene_batch`), the box MuJoCo's model gets,
+with :func:`~oscar_kit.bench.workloads.moving_networks`, which move until they hit a limit,
 the floor, the box or 40 moves. The serial loop runs the first ``serial_trials`` of them (it is
 slow; the rate is per move). Every engine runs once to warm up, then ``repeats`` times,
 interleaved, on one CPU core; each rate is moves per second of the process's CPU time (so
 that other work on a shared machine does not count), the median over the repeats; the wall-clock
 rates are reported too.
 
-Run ``python -m oscar_kit.rollout.bench [--json]`` or ``python benchmarks/bench_rollout.py``.
+Run ``python -m oscar_kit.bench.rollout [--json]`` or ``python benchmarks/bench_rollout.py``.
 """
 
 from __future__ import annotations
@@ -39,13 +39,13 @@ from typing import Any
 
 import numpy as np
 
+from oscar_kit.bench.workloads import moving_networks, single_scene_batch
 from oscar_kit.collision import MODES, Mode, check_mode
 from oscar_kit.errors import DependencyNotInstalled, InvalidArgument
 from oscar_kit.robot import Oscar6
 from oscar_kit.rollout.base import BatchResult
 from oscar_kit.rollout.batched import BatchedBackend
 from oscar_kit.rollout.serial import SerialBackend
-from oscar_kit.rollout.workloads import moving_networks, single_scene_batch
 
 #: The placement of the benchmark's box (the MuJoCo model's box).
 BENCH_PLACEMENT = 2
@@ -164,7 +164,7 @@ def run_bench(
                 )
             if mujoco and mujoco_note is None:
                 try:
-                    from oscar_kit.rollout.mujoco_reference import MujocoReference
+                    from oscar_kit.bench.mujoco_reference import MujocoReference
 
                     reference = MujocoReference(robot, mode=mode)
                     engines["mujoco"] = partial(reference.run, w_in, w_out, trials)

@@ -1,55 +1,40 @@
-"""Evolution runs: the paper's primary and secondary stages with histories and checkpoints.
-
-A run evolves one stage with :class:`~oscar_kit.sane.HierarchicalSANE` (design §6):
-
-* every generation each blueprint's network is evaluated once, on a training target, a paper
-  placement and a start drawn from ``default_rng([seed, generation, 2, index])`` (the paper's
-  noisy single-trial fitness = the score);
-* the generation's best network is tested on the 50 test targets, each with a placement and a
-  start drawn once per run from ``default_rng([seed, 3, i])``; the overall best by that test
-  (lowest mean final distance) is kept;
-* at the end the overall best is evaluated on the full design §5 protocol.
-
-Secondary stage: each trial first runs the fixed primary network (5° steps) until it stops, then
-the secondary (1° steps) from there; the secondary's fitness is its score measured from where
-it started, and its test distances are those of the combined controller.
-
-Every random draw derives from ``(seed, generation, stream, index)``, so a run killed and
-resumed from a checkpoint (``resume=True``) produces exactly the history of an uninterrupted
-run; checkpoints are written atomically (a temporary file renamed over the old one). The
-history's ``wall_time_s`` column is the only one that differs between two runs of one seed.
-"""
+"""One evolution run (:class:`EvolutionRun`): the generation loop on
+:meth:`~oscar_kit.sane.HierarchicalSANE.run`, the history, atomic checkpoints and exact resume."""
 
 from __future__ import annotations
 
 import contextlib
 import csv
 import json
-import math
 import os
 import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.collision import Mode, check_mode
-from oscar_kit.controller import PRIMARY_STEP_DEG, SECONDARY_STEP_DEG
+from oscar_kit.controller import PRIMARY_STEP_DEG
 from oscar_kit.errors import (
     FileFormatError,
     InvalidArgument,
     OscarError,
     RunExists,
     WorkerLost,
-    check_choice,
-    check_seed,
 )
 from oscar_kit.evaluation import Report
+from oscar_kit.evolution.config import LOG_DISTANCE_EPS_CM, EvolutionConfig
+from oscar_kit.evolution.trials import (
+    Outcomes,
+    TrialRunner,
+    test_trials,
+    training_trials,
+    validation_trials,
+)
 from oscar_kit.files import (
     FolderLock,
     atomic_write_text,
@@ -58,28 +43,16 @@ from oscar_kit.files import (
     read_npz_meta,
     temporary_path,
 )
-from oscar_kit.network import ControllerNetwork, check_scale
-from oscar_kit.reach.rules import ReachRules
+from oscar_kit.network import ControllerNetwork, decode_neurons
 from oscar_kit.robot import Oscar6
-from oscar_kit.rollout import BatchedBackend, RolloutBackend, TrialBatch, run_secondary
+from oscar_kit.rollout import BatchedBackend, RolloutBackend
 from oscar_kit.rollout.parallel import ProcessBackend, RayBackend
-from oscar_kit.sane import HierarchicalSANE, NetworkBatch, SANEParams, SANEState
-from oscar_kit.sane.operators import ranking
-from oscar_kit.scene import N_PAPER_PLACEMENTS, paper_scenes
-from oscar_kit.targets import paper_targets
+from oscar_kit.sane import Generation, GenomeBatch, HierarchicalSANE, SANEState
 from oscar_kit.task import (
-    DEFAULT_JOINT_LIMITS,
-    MAX_MOVES,
     OUTCOMES,
-    JointLimitRule,
-    ReachTask,
-    check_joint_limits,
-    sample_starts_by_task,
 )
-from oscar_kit.world.model import World
 
 FloatArray = npt.NDArray[np.float64]
-STAGES = ("primary", "secondary")
 CHECKPOINT = "checkpoint.npz"
 HISTORY_COLUMNS = (
     "generation",
@@ -95,185 +68,7 @@ HISTORY_COLUMNS = (
     "moves",
     "wall_time_s",
 )
-_STREAM_TRAIN = 2
-_STREAM_TEST = 3
-_STREAM_COMMON = 4
-_STREAM_VALIDATION = 5
-SelectOn = Literal["test", "validation"]
-FitnessRule = Literal["score", "log_distance"]
-FITNESS_RULES: tuple[FitnessRule, ...] = ("score", "log_distance")
-#: The distance added to both ends of the log-distance fitness [cm].
-LOG_DISTANCE_EPS_CM = 1.0
-SELECT_ON: tuple[SelectOn, ...] = ("test", "validation")
-_LEGACY_DEFAULTS: dict[str, Any] = {
-    "joint_limits": "end",
-    "input_scale": 1.0,
-    "output_scale": 1.0,
-    "trials_per_network": 1,
-    "common_trials": False,
-    "fitness": "score",
-    "collision_penalty": 0.0,
-    "blocked_trials": 0,
-    "select_on": "test",
-}
 _FORMAT_VERSION = 1
-
-
-@dataclass(frozen=True)
-class EvolutionConfig:
-    """Settings of one evolution run.
-
-    Attributes:
-        stage: ``"primary"`` (5° steps) or ``"secondary"`` (1° steps, after a fixed primary).
-        generations: Number of generations.
-        seed: Seed of everything random in the run.
-        mode: Collision mode, ``"hand"`` (paper) or ``"full_arm"``.
-        params: SANE parameters (design §6 defaults).
-        checkpoint_every: Write a checkpoint every this many generations (and at the end).
-        max_moves: Moves per stage per trial.
-        primary_path: The fixed primary network (secondary stage only).
-        final_protocol: Evaluate the overall best on the full design §5 protocol at the end.
-        workers: Worker processes for the rollouts (1 = batched rollouts in this process).
-        ray_address: Run the rollouts on Ray: ``"local"`` starts a local instance (127.0.0.1,
-            ``workers`` CPUs), ``"auto"`` or ``"HOST:PORT"`` attach to a running cluster.
-            Every back-end gives the same history bit for bit.
-        joint_limits: The task's joint-limit rule: ``"saturate"`` (default: joints stop at
-            their limits) or ``"end"`` (a move past a limit ends the trial;
-            :mod:`oscar_kit.task`).
-        input_scale: The networks' input scale (:class:`~oscar_kit.network.ControllerNetwork`;
-            *within the paper*: it fixes the inputs, not the weight scale). 1.0 = raw cm.
-        output_scale: The networks' output scale, the gain of the magnitude sigmoids
-            (:class:`~oscar_kit.network.ControllerNetwork`; *within the paper*).
-        trials_per_network: Training trials per network per generation; the fitness is the
-            mean score (*beyond the paper*, which evaluates each network on one trial).
-        common_trials: Evaluate every network of a generation on the same
-            ``trials_per_network`` trials (common random numbers, *beyond the paper*, whose
-            networks each draw their own) instead of each on its own.
-        fitness: A training trial's fitness: ``"score"`` (the paper: the fraction of the start
-            distance covered) or ``"log_distance"`` (*beyond the paper*:
-            ``log((d_start + 1 cm) / (d_final + 1 cm))``, which rewards every halving of the
-            distance alike, so the last 10 cm weigh as much as the approach does).
-        collision_penalty: Subtracted from a training trial's fitness when it ends in a
-            collision (*beyond the paper*, whose fitness is the score alone; 0 = the paper).
-        blocked_trials: With ``common_trials``, how many of the ``trials_per_network`` common
-            trials are drawn with the box in the way of the direct path (*beyond the paper*,
-            whose trials follow the natural distribution, where about one in ten is).
-        select_on: How the overall best network is chosen from the generations' champions:
-            ``"test"`` (the paper: by the mean distance on the run's 50 test trials) or
-            ``"validation"`` (by 50 trials on training targets drawn once per run, so the
-            test set only reports; the test trials are still run and recorded).
-    """
-
-    stage: str = "primary"
-    generations: int = 200
-    seed: int = 0
-    mode: Mode = "hand"
-    params: SANEParams = field(default_factory=SANEParams)
-    checkpoint_every: int = 10
-    max_moves: int = MAX_MOVES
-    primary_path: str | None = None
-    final_protocol: bool = True
-    workers: int = 1
-    ray_address: str | None = None
-    joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS
-    input_scale: float = 1.0
-    output_scale: float = 1.0
-    trials_per_network: int = 1
-    common_trials: bool = False
-    fitness: FitnessRule = "score"
-    collision_penalty: float = 0.0
-    blocked_trials: int = 0
-    select_on: SelectOn = "test"
-
-    def __post_init__(self) -> None:
-        if self.stage not in STAGES:
-            raise InvalidArgument(f"stage must be one of {STAGES}, got {self.stage!r}")
-        check_mode(self.mode)
-        check_joint_limits(self.joint_limits)
-        check_seed(self.seed)
-        if self.stage == "secondary" and self.primary_path is None:
-            raise InvalidArgument("the secondary stage needs primary_path (a primary network .npz)")
-        for name in ("generations", "checkpoint_every", "max_moves", "workers"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise InvalidArgument(f"{name} must be a positive integer, got {value!r}")
-        value = self.trials_per_network
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise InvalidArgument(f"trials_per_network must be a positive integer, got {value!r}")
-        object.__setattr__(self, "input_scale", check_scale("input_scale", self.input_scale))
-        object.__setattr__(self, "output_scale", check_scale("output_scale", self.output_scale))
-        if not isinstance(self.common_trials, bool):
-            raise InvalidArgument(
-                f"common_trials must be True or False, got {self.common_trials!r}"
-            )
-        check_choice("select_on rule", self.select_on, SELECT_ON)
-        check_choice("fitness rule", self.fitness, FITNESS_RULES)
-        penalty = self.collision_penalty
-        if isinstance(penalty, bool) or not isinstance(penalty, int | float):
-            raise InvalidArgument(f"collision_penalty must be a number >= 0, got {penalty!r}")
-        if not (math.isfinite(penalty) and penalty >= 0.0):
-            raise InvalidArgument(f"collision_penalty must be a number >= 0, got {penalty!r}")
-        object.__setattr__(self, "collision_penalty", float(penalty))
-        blocked = self.blocked_trials
-        if isinstance(blocked, bool) or not isinstance(blocked, int) or blocked < 0:
-            raise InvalidArgument(f"blocked_trials must be an integer >= 0, got {blocked!r}")
-        if blocked and (not self.common_trials or blocked > self.trials_per_network):
-            raise InvalidArgument(
-                "blocked_trials needs common_trials and at most trials_per_network "
-                f"({self.trials_per_network}) trials, got {blocked}"
-            )
-
-    @property
-    def step_limit_deg(self) -> float:
-        """The evolving stage's step limit [deg]."""
-        return PRIMARY_STEP_DEG if self.stage == "primary" else SECONDARY_STEP_DEG
-
-    @property
-    def rules(self) -> ReachRules:
-        """The evolving stage's trial rules (recorded in every network it saves)."""
-        return ReachRules(self.mode, self.step_limit_deg, self.max_moves, self.joint_limits)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable settings."""
-        out = asdict(self)
-        out["params"] = self.params.to_dict()
-        return out
-
-    def same_run(self, other: dict[str, Any]) -> bool:
-        """Whether a saved config describes the same run (``generations`` may differ)."""
-        mine = self.to_dict()
-        # Settings saved before a knob existed ran with its then-only value.
-        theirs = {**_LEGACY_DEFAULTS, **other}
-        if isinstance(theirs.get("params"), dict):
-            theirs["params"] = {"neuron_mutation": "below_top", **theirs["params"]}
-        for key in ("generations", "checkpoint_every", "final_protocol", "workers", "ray_address"):
-            mine.pop(key, None)
-            theirs.pop(key, None)
-        return mine == theirs
-
-
-@dataclass(frozen=True, eq=False)
-class TrialSet:
-    """Trials as arrays: placement index, start configuration [rad], target [m]."""
-
-    placement: npt.NDArray[np.int64]
-    start_q: FloatArray
-    target: FloatArray
-
-    def __len__(self) -> int:
-        return len(self.placement)
-
-
-@dataclass(frozen=True, eq=False)
-class Outcomes:
-    """Results of a set of trials (one row per trial)."""
-
-    score: FloatArray
-    final_distance_cm: FloatArray
-    outcome: npt.NDArray[np.int64]
-    moves: npt.NDArray[np.int64]
-    final_q: FloatArray
-    start_distance_cm: FloatArray
 
 
 @dataclass(frozen=True)
@@ -286,206 +81,6 @@ class RunResult:
     best_generation: int
     final_report: Report | None
     state: SANEState
-
-
-class TrialRunner:
-    """Runs networks on trials through a rollout back-end (one ``ReachTask`` per placement
-    for drawing valid trials and starts).
-
-    Args:
-        robot: The arm.
-        rules: The primary stage's rules (mode, moves per stage, joint-limit rule); a
-            collision mode alone stands for the primary rules in that mode.
-        primary: The fixed primary network for secondary-stage trials.
-        backend: The rollout back-end (in-process batched rollouts if omitted).
-    """
-
-    def __init__(
-        self,
-        robot: Oscar6,
-        rules: ReachRules | Mode,
-        primary: ControllerNetwork | None = None,
-        backend: RolloutBackend | None = None,
-    ) -> None:
-        self.robot = robot
-        primary_rules = rules if isinstance(rules, ReachRules) else ReachRules.primary(rules)
-        self.rules = primary_rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
-        self.mode = self.rules.mode
-        self.primary = primary
-        self.backend = BatchedBackend(robot) if backend is None else backend
-        self._tasks: dict[tuple[int, float], ReachTask] = {}
-        self.scenes = paper_scenes()
-        self._world: World | None = None
-
-    def task(self, placement: int, step_limit_deg: float) -> ReachTask:
-        """The (cached) task of a placement and step limit."""
-        key = (placement, step_limit_deg)
-        if key not in self._tasks:
-            self._tasks[key] = ReachTask(
-                self.robot,
-                self.scenes[placement],
-                rules=self.rules.replace(step_limit_deg=step_limit_deg),
-            )
-        return self._tasks[key]
-
-    @property
-    def world(self) -> World:
-        """The arm in the 12 paper scenes (the tasks' own scene objects), for drawing starts."""
-        if self._world is None:
-            self._world = World(self.robot, self.scenes, kernel="numpy")
-        return self._world
-
-    def run_matrices(
-        self, w_in: FloatArray, w_out: FloatArray, trials: TrialSet, stage: str
-    ) -> Outcomes:
-        """Network *i* (weight matrices) on trial *i*; one network broadcasts over all trials.
-
-        Secondary networks take over where the fixed primary stopped or made its moves (a
-        primary that collided or moved illegally ends the trial: design §6, as the evaluation's
-        :class:`~oscar_kit.controller.TwoStageController`); their score is measured from there.
-        """
-        batch = TrialBatch(trials.placement, trials.start_q, trials.target)
-        if stage == "secondary":
-            if self.primary is None:
-                raise InvalidArgument("secondary trials need the fixed primary network")
-            both = run_secondary(
-                self.backend,
-                self.primary,
-                w_in,
-                w_out,
-                batch,
-                self.rules.replace(step_limit_deg=SECONDARY_STEP_DEG),
-                primary_rules=self.rules,
-                handover="stopped",
-            )
-            result, moves = both.secondary, both.primary.moves + both.secondary.moves
-        else:
-            result = self.backend.run_rules(w_in, w_out, batch, self.rules)
-            moves = result.moves
-        return Outcomes(
-            np.asarray(result.score, dtype=np.float64),
-            np.asarray(result.final_distance_cm, dtype=np.float64),
-            np.asarray(result.outcome, dtype=np.int64),
-            np.asarray(moves, dtype=np.int64),
-            np.asarray(result.final_q, dtype=np.float64),
-            np.asarray(result.start_distance_cm, dtype=np.float64),
-        )
-
-    def run(self, networks: Sequence[ControllerNetwork], trials: TrialSet) -> Outcomes:
-        """Network ``i`` on trial ``i`` (all of one stage)."""
-        stages = {n.stage for n in networks}
-        if len(stages) != 1:
-            raise InvalidArgument(f"networks of one stage expected, got {sorted(stages)}")
-        w_in = np.stack([n.w_in for n in networks])
-        w_out = np.stack([n.w_out for n in networks])
-        return self.run_matrices(w_in, w_out, trials, stages.pop())
-
-
-def sample_trials(
-    robot: Oscar6,
-    targets: FloatArray,
-    rngs: Sequence[np.random.Generator],
-    runner: TrialRunner,
-    blocked: Sequence[bool] = (),
-) -> TrialSet:
-    """One trial per generator: a random placement and target valid together, a random start.
-
-    Where ``blocked[i]`` is true, trial ``i`` is drawn again until its box is in the way: the
-    straight line from the start hand position to the target passes within the hand radius of
-    the box (:func:`box_in_the_way`).
-    """
-    placements, tasks, chosen = [], [], []
-    hard = list(blocked) + [False] * (len(rngs) - len(blocked))
-    fixed: dict[int, FloatArray] = {}
-    for i, rng in enumerate(rngs):
-        while True:
-            k = int(rng.integers(N_PAPER_PLACEMENTS))
-            target = targets[int(rng.integers(len(targets)))]
-            task = runner.task(k, PRIMARY_STEP_DEG)
-            if not task.valid_target(target):
-                continue
-            if not hard[i]:
-                break
-            start = task.sample_start(rng)
-            if box_in_the_way(robot, task, start, target):
-                fixed[i] = start
-                break
-        placements.append(k)
-        tasks.append(task)
-        chosen.append(target)
-    rest = [i for i in range(len(rngs)) if i not in fixed]
-    starts = np.zeros((len(rngs), robot.nq))
-    if rest:
-        starts[rest] = sample_starts_by_task(
-            [tasks[i] for i in rest], [rngs[i] for i in rest], runner.world
-        )
-    for i, start in fixed.items():
-        starts[i] = start
-    return TrialSet(np.array(placements, np.int64), starts, np.array(chosen).reshape(-1, 3))
-
-
-def box_in_the_way(
-    robot: Oscar6, task: ReachTask, start_q: FloatArray, target: FloatArray, n: int = 32
-) -> bool:
-    """Whether the straight line from the start hand position to ``target`` [m] passes within
-    the hand radius of one of the task's obstacles (so the direct path would hit it)."""
-    hand = robot.hand_position(start_q)
-    points = hand + np.linspace(0.0, 1.0, n)[:, None] * (np.asarray(target) - hand)
-    radius = task.checker.hand_radius_m
-    return any(bool(np.min(o.distance(points)) < radius) for o in task.scene.obstacles)
-
-
-def training_trials(
-    robot: Oscar6, config: EvolutionConfig, generation: int, runner: TrialRunner
-) -> TrialSet:
-    """The generation's training trials, ``trials_per_network`` per blueprint.
-
-    Network ``i``'s trial ``j`` is row ``i * trials_per_network + j``. Each trial is drawn from
-    its own stream: ``(seed, generation, 2, i)`` for ``j = 0`` (the paper's single trial) and
-    ``(seed, generation, 2, i, j)`` after it; with ``common_trials`` every network gets the
-    same trials, ``(seed, generation, 4, j)``.
-    """
-    k = config.trials_per_network
-    if config.common_trials:
-        shared = [
-            np.random.default_rng([config.seed, generation, _STREAM_COMMON, j]) for j in range(k)
-        ]
-        blocked = [j < config.blocked_trials for j in range(k)]
-        one = sample_trials(robot, paper_targets().train, shared, runner, blocked)
-        rows = np.tile(np.arange(k), config.params.n_blueprints)
-        return TrialSet(one.placement[rows], one.start_q[rows], one.target[rows])
-    rngs = [
-        np.random.default_rng([config.seed, generation, _STREAM_TRAIN, i] + ([j] if j else []))
-        for i in range(config.params.n_blueprints)
-        for j in range(k)
-    ]
-    return sample_trials(robot, paper_targets().train, rngs, runner)
-
-
-def validation_trials(robot: Oscar6, seed: int, runner: TrialRunner, n: int = 50) -> TrialSet:
-    """The run's ``n`` validation trials: training targets, placements and starts drawn once
-    per run from ``(seed, 5, i)`` (``select_on="validation"`` chooses the best network on
-    them, so that the test set only reports)."""
-    rngs = [np.random.default_rng([seed, _STREAM_VALIDATION, i]) for i in range(n)]
-    return sample_trials(robot, paper_targets().train, rngs, runner)
-
-
-def test_trials(robot: Oscar6, seed: int, runner: TrialRunner) -> TrialSet:
-    """The run's 50 test trials (one per test target, placement and start fixed per run)."""
-    test = paper_targets().test
-    placements, tasks, rngs = [], [], []
-    for i, target in enumerate(test):
-        rng = np.random.default_rng([seed, _STREAM_TEST, i])
-        while True:
-            k = int(rng.integers(N_PAPER_PLACEMENTS))
-            task = runner.task(k, PRIMARY_STEP_DEG)
-            if task.valid_target(target):
-                break
-        placements.append(k)
-        tasks.append(task)
-        rngs.append(rng)
-    starts = sample_starts_by_task(tasks, rngs, runner.world)
-    return TrialSet(np.array(placements, np.int64), starts, test.copy())
 
 
 def git_revision() -> str:
@@ -575,7 +170,7 @@ class EvolutionRun:
         )
 
     # ------------------------------------------------------------------ pieces
-    def _network(self, batch: NetworkBatch, index: int) -> ControllerNetwork:
+    def _network(self, batch: GenomeBatch, index: int) -> ControllerNetwork:
         cfg = self.config
         return ControllerNetwork(
             batch.labels[index],
@@ -586,14 +181,15 @@ class EvolutionRun:
             cfg.output_scale,
         )
 
-    def evaluate_generation(self, batch: NetworkBatch, generation: int) -> Outcomes:
+    def evaluate_generation(self, batch: GenomeBatch, generation: int) -> Outcomes:
         """Each network of the generation on its training trials (``trials_per_network``
         each; network ``i``'s trials are rows ``i * k .. i * k + k - 1``)."""
         cfg = self.config
         trials = training_trials(self.robot, cfg, generation, self.runner)
         k = cfg.trials_per_network
-        w_in = batch.w_in * cfg.input_scale if cfg.input_scale != 1.0 else batch.w_in
-        w_out = batch.w_out * cfg.output_scale if cfg.output_scale != 1.0 else batch.w_out
+        w_in, w_out = decode_neurons(batch.labels, batch.weights)
+        w_in = w_in * cfg.input_scale if cfg.input_scale != 1.0 else w_in
+        w_out = w_out * cfg.output_scale if cfg.output_scale != 1.0 else w_out
         w_in, w_out = (np.repeat(w_in, k, axis=0), np.repeat(w_out, k, axis=0))
         return self.runner.run_matrices(w_in, w_out, trials, cfg.stage)
 
@@ -835,13 +431,23 @@ class EvolutionRun:
         moves = int(history[-1]["moves"]) if history else 0
         done_here = 0
         self._progress = progress
+        seen: dict[str, Any] = {}
+
+        def evaluate(batch: GenomeBatch, generation: int) -> FloatArray:
+            seen["train"] = self.evaluate_generation(batch, generation)
+            return self.fitness(seen["train"])
+
+        def record(info: Generation) -> None:
+            seen["info"] = info
+
         while state.generation < cfg.generations:
             g = state.generation
-            batch = self.sane.ask(state)
-            train = self.evaluate_generation(batch, g)
-            fitness = self.fitness(train)
-            champion = int(ranking(fitness)[0])
-            net = self._network(batch, champion)
+            # One generation of SANE's own loop: ask, evaluate, tell (seeded by run and
+            # generation); the rest of this body tests, records and checkpoints it.
+            new_state = self.sane.run(evaluate, 1, cfg.seed, state=state, callbacks=[record])
+            info, train = seen["info"], seen["train"]
+            fitness, champion = info.fitness, info.best_index
+            net = self._network(info.networks, champion)
             tested = self.test(net)
             metrics = _trial_metrics(tested)
             validated = self.validate(net)
@@ -870,7 +476,6 @@ class EvolutionRun:
                 "moves": moves,
                 "wall_time_s": time.perf_counter() - started,
             }
-            new_state = self.sane.tell(state, fitness, np.random.default_rng([cfg.seed, g, 1]))
             history.append(row)
             state = new_state
             self._progress = _Progress(state, list(history), best, best_generation, best_metrics)
@@ -946,24 +551,3 @@ def generations_to(history: Sequence[dict[str, float]], threshold_cm: float = 10
         if row["best_so_far_mean_distance_cm"] < threshold_cm:
             return int(row["generation"])
     return None
-
-
-__all__ = [
-    "CHECKPOINT",
-    "HISTORY_COLUMNS",
-    "STAGES",
-    "EvolutionConfig",
-    "EvolutionRun",
-    "Outcomes",
-    "RunResult",
-    "TrialRunner",
-    "TrialSet",
-    "box_in_the_way",
-    "generations_to",
-    "git_revision",
-    "replace_network",
-    "sample_trials",
-    "test_trials",
-    "training_trials",
-    "validation_trials",
-]

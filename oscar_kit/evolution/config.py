@@ -1,0 +1,180 @@
+"""The settings of one evolution run (:class:`EvolutionConfig`), every knob labelled."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.collision import Mode, check_mode
+from oscar_kit.controller import PRIMARY_STEP_DEG, SECONDARY_STEP_DEG
+from oscar_kit.errors import (
+    InvalidArgument,
+    check_choice,
+    check_seed,
+)
+from oscar_kit.network import check_scale
+from oscar_kit.reach.rules import ReachRules
+from oscar_kit.sane import SANEParams
+from oscar_kit.task import (
+    DEFAULT_JOINT_LIMITS,
+    MAX_MOVES,
+    JointLimitRule,
+    check_joint_limits,
+)
+
+FloatArray = npt.NDArray[np.float64]
+STAGES = ("primary", "secondary")
+SelectOn = Literal["test", "validation"]
+FitnessRule = Literal["score", "log_distance"]
+FITNESS_RULES: tuple[FitnessRule, ...] = ("score", "log_distance")
+#: The distance added to both ends of the log-distance fitness [cm].
+LOG_DISTANCE_EPS_CM = 1.0
+SELECT_ON: tuple[SelectOn, ...] = ("test", "validation")
+_LEGACY_DEFAULTS: dict[str, Any] = {
+    "joint_limits": "end",
+    "input_scale": 1.0,
+    "output_scale": 1.0,
+    "trials_per_network": 1,
+    "common_trials": False,
+    "fitness": "score",
+    "collision_penalty": 0.0,
+    "blocked_trials": 0,
+    "select_on": "test",
+}
+
+
+@dataclass(frozen=True)
+class EvolutionConfig:
+    """Settings of one evolution run.
+
+    Attributes:
+        stage: ``"primary"`` (5° steps) or ``"secondary"`` (1° steps, after a fixed primary).
+        generations: Number of generations.
+        seed: Seed of everything random in the run.
+        mode: Collision mode, ``"hand"`` (paper) or ``"full_arm"``.
+        params: SANE parameters (design §6 defaults).
+        checkpoint_every: Write a checkpoint every this many generations (and at the end).
+        max_moves: Moves per stage per trial.
+        primary_path: The fixed primary network (secondary stage only).
+        final_protocol: Evaluate the overall best on the full design §5 protocol at the end.
+        workers: Worker processes for the rollouts (1 = batched rollouts in this process).
+        ray_address: Run the rollouts on Ray: ``"local"`` starts a local instance (127.0.0.1,
+            ``workers`` CPUs), ``"auto"`` or ``"HOST:PORT"`` attach to a running cluster.
+            Every back-end gives the same history bit for bit.
+        joint_limits: The task's joint-limit rule: ``"saturate"`` (default: joints stop at
+            their limits) or ``"end"`` (a move past a limit ends the trial;
+            :mod:`oscar_kit.task`).
+        input_scale: The networks' input scale (:class:`~oscar_kit.network.ControllerNetwork`;
+            *within the paper*: it fixes the inputs, not the weight scale). 1.0 = raw cm.
+        output_scale: The networks' output scale, the gain of the magnitude sigmoids
+            (:class:`~oscar_kit.network.ControllerNetwork`; *within the paper*).
+        trials_per_network: Training trials per network per generation; the fitness is the
+            mean score (*beyond the paper*, which evaluates each network on one trial).
+        common_trials: Evaluate every network of a generation on the same
+            ``trials_per_network`` trials (common random numbers, *beyond the paper*, whose
+            networks each draw their own) instead of each on its own.
+        fitness: A training trial's fitness: ``"score"`` (the paper: the fraction of the start
+            distance covered) or ``"log_distance"`` (*beyond the paper*:
+            ``log((d_start + 1 cm) / (d_final + 1 cm))``, which rewards every halving of the
+            distance alike, so the last 10 cm weigh as much as the approach does).
+        collision_penalty: Subtracted from a training trial's fitness when it ends in a
+            collision (*beyond the paper*, whose fitness is the score alone; 0 = the paper).
+        blocked_trials: With ``common_trials``, how many of the ``trials_per_network`` common
+            trials are drawn with the box in the way of the direct path (*beyond the paper*,
+            whose trials follow the natural distribution, where about one in ten is).
+        select_on: How the overall best network is chosen from the generations' champions:
+            ``"test"`` (the paper: by the mean distance on the run's 50 test trials) or
+            ``"validation"`` (by 50 trials on training targets drawn once per run, so the
+            test set only reports; the test trials are still run and recorded).
+    """
+
+    stage: str = "primary"
+    generations: int = 200
+    seed: int = 0
+    mode: Mode = "hand"
+    params: SANEParams = field(default_factory=SANEParams)
+    checkpoint_every: int = 10
+    max_moves: int = MAX_MOVES
+    primary_path: str | None = None
+    final_protocol: bool = True
+    workers: int = 1
+    ray_address: str | None = None
+    joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS
+    input_scale: float = 1.0
+    output_scale: float = 1.0
+    trials_per_network: int = 1
+    common_trials: bool = False
+    fitness: FitnessRule = "score"
+    collision_penalty: float = 0.0
+    blocked_trials: int = 0
+    select_on: SelectOn = "test"
+
+    def __post_init__(self) -> None:
+        if self.stage not in STAGES:
+            raise InvalidArgument(f"stage must be one of {STAGES}, got {self.stage!r}")
+        check_mode(self.mode)
+        check_joint_limits(self.joint_limits)
+        check_seed(self.seed)
+        if self.stage == "secondary" and self.primary_path is None:
+            raise InvalidArgument("the secondary stage needs primary_path (a primary network .npz)")
+        for name in ("generations", "checkpoint_every", "max_moves", "workers"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InvalidArgument(f"{name} must be a positive integer, got {value!r}")
+        value = self.trials_per_network
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise InvalidArgument(f"trials_per_network must be a positive integer, got {value!r}")
+        object.__setattr__(self, "input_scale", check_scale("input_scale", self.input_scale))
+        object.__setattr__(self, "output_scale", check_scale("output_scale", self.output_scale))
+        if not isinstance(self.common_trials, bool):
+            raise InvalidArgument(
+                f"common_trials must be True or False, got {self.common_trials!r}"
+            )
+        check_choice("select_on rule", self.select_on, SELECT_ON)
+        check_choice("fitness rule", self.fitness, FITNESS_RULES)
+        penalty = self.collision_penalty
+        if isinstance(penalty, bool) or not isinstance(penalty, int | float):
+            raise InvalidArgument(f"collision_penalty must be a number >= 0, got {penalty!r}")
+        if not (math.isfinite(penalty) and penalty >= 0.0):
+            raise InvalidArgument(f"collision_penalty must be a number >= 0, got {penalty!r}")
+        object.__setattr__(self, "collision_penalty", float(penalty))
+        blocked = self.blocked_trials
+        if isinstance(blocked, bool) or not isinstance(blocked, int) or blocked < 0:
+            raise InvalidArgument(f"blocked_trials must be an integer >= 0, got {blocked!r}")
+        if blocked and (not self.common_trials or blocked > self.trials_per_network):
+            raise InvalidArgument(
+                "blocked_trials needs common_trials and at most trials_per_network "
+                f"({self.trials_per_network}) trials, got {blocked}"
+            )
+
+    @property
+    def step_limit_deg(self) -> float:
+        """The evolving stage's step limit [deg]."""
+        return PRIMARY_STEP_DEG if self.stage == "primary" else SECONDARY_STEP_DEG
+
+    @property
+    def rules(self) -> ReachRules:
+        """The evolving stage's trial rules (recorded in every network it saves)."""
+        return ReachRules(self.mode, self.step_limit_deg, self.max_moves, self.joint_limits)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable settings."""
+        out = asdict(self)
+        out["params"] = self.params.to_dict()
+        return out
+
+    def same_run(self, other: dict[str, Any]) -> bool:
+        """Whether a saved config describes the same run (``generations`` may differ)."""
+        mine = self.to_dict()
+        # Settings saved before a knob existed ran with its then-only value.
+        theirs = {**_LEGACY_DEFAULTS, **other}
+        if isinstance(theirs.get("params"), dict):
+            theirs["params"] = {"neuron_mutation": "below_top", **theirs["params"]}
+        for key in ("generations", "checkpoint_every", "final_protocol", "workers", "ray_address"):
+            mine.pop(key, None)
+            theirs.pop(key, None)
+        return mine == theirs

@@ -1,0 +1,258 @@
+"""The trials of an evolution run: drawing them (seeded by run, generation and stream) and running
+networks on them through a rollout back-end (:class:`TrialRunner`)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.collision import Mode
+from oscar_kit.controller import PRIMARY_STEP_DEG, SECONDARY_STEP_DEG
+from oscar_kit.errors import (
+    InvalidArgument,
+)
+from oscar_kit.evolution.config import EvolutionConfig
+from oscar_kit.network import ControllerNetwork
+from oscar_kit.reach.rules import ReachRules
+from oscar_kit.robot import Oscar6
+from oscar_kit.rollout import BatchedBackend, RolloutBackend, TrialBatch, run_secondary
+from oscar_kit.scene import N_PAPER_PLACEMENTS, paper_scenes
+from oscar_kit.targets import paper_targets
+from oscar_kit.task import (
+    ReachTask,
+    sample_starts_by_task,
+)
+from oscar_kit.world.model import World
+
+FloatArray = npt.NDArray[np.float64]
+_STREAM_TRAIN = 2
+_STREAM_TEST = 3
+_STREAM_COMMON = 4
+_STREAM_VALIDATION = 5
+
+
+@dataclass(frozen=True, eq=False)
+class TrialSet:
+    """Trials as arrays: placement index, start configuration [rad], target [m]."""
+
+    placement: npt.NDArray[np.int64]
+    start_q: FloatArray
+    target: FloatArray
+
+    def __len__(self) -> int:
+        return len(self.placement)
+
+
+@dataclass(frozen=True, eq=False)
+class Outcomes:
+    """Results of a set of trials (one row per trial)."""
+
+    score: FloatArray
+    final_distance_cm: FloatArray
+    outcome: npt.NDArray[np.int64]
+    moves: npt.NDArray[np.int64]
+    final_q: FloatArray
+    start_distance_cm: FloatArray
+
+
+class TrialRunner:
+    """Runs networks on trials through a rollout back-end (one ``ReachTask`` per placement
+    for drawing valid trials and starts).
+
+    Args:
+        robot: The arm.
+        rules: The primary stage's rules (mode, moves per stage, joint-limit rule); a
+            collision mode alone stands for the primary rules in that mode.
+        primary: The fixed primary network for secondary-stage trials.
+        backend: The rollout back-end (in-process batched rollouts if omitted).
+    """
+
+    def __init__(
+        self,
+        robot: Oscar6,
+        rules: ReachRules | Mode,
+        primary: ControllerNetwork | None = None,
+        backend: RolloutBackend | None = None,
+    ) -> None:
+        self.robot = robot
+        primary_rules = rules if isinstance(rules, ReachRules) else ReachRules.primary(rules)
+        self.rules = primary_rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
+        self.mode = self.rules.mode
+        self.primary = primary
+        self.backend = BatchedBackend(robot) if backend is None else backend
+        self._tasks: dict[tuple[int, float], ReachTask] = {}
+        self.scenes = paper_scenes()
+        self._world: World | None = None
+
+    def task(self, placement: int, step_limit_deg: float) -> ReachTask:
+        """The (cached) task of a placement and step limit."""
+        key = (placement, step_limit_deg)
+        if key not in self._tasks:
+            self._tasks[key] = ReachTask(
+                self.robot,
+                self.scenes[placement],
+                rules=self.rules.replace(step_limit_deg=step_limit_deg),
+            )
+        return self._tasks[key]
+
+    @property
+    def world(self) -> World:
+        """The arm in the 12 paper scenes (the tasks' own scene objects), for drawing starts."""
+        if self._world is None:
+            self._world = World(self.robot, self.scenes, kernel="numpy")
+        return self._world
+
+    def run_matrices(
+        self, w_in: FloatArray, w_out: FloatArray, trials: TrialSet, stage: str
+    ) -> Outcomes:
+        """Network *i* (weight matrices) on trial *i*; one network broadcasts over all trials.
+
+        Secondary networks take over where the fixed primary stopped or made its moves (a
+        primary that collided or moved illegally ends the trial: design §6, as the evaluation's
+        :class:`~oscar_kit.controller.TwoStageController`); their score is measured from there.
+        """
+        batch = TrialBatch(trials.placement, trials.start_q, trials.target)
+        if stage == "secondary":
+            if self.primary is None:
+                raise InvalidArgument("secondary trials need the fixed primary network")
+            both = run_secondary(
+                self.backend,
+                self.primary,
+                w_in,
+                w_out,
+                batch,
+                self.rules.replace(step_limit_deg=SECONDARY_STEP_DEG),
+                primary_rules=self.rules,
+                handover="stopped",
+            )
+            result, moves = both.secondary, both.primary.moves + both.secondary.moves
+        else:
+            result = self.backend.run_rules(w_in, w_out, batch, self.rules)
+            moves = result.moves
+        return Outcomes(
+            np.asarray(result.score, dtype=np.float64),
+            np.asarray(result.final_distance_cm, dtype=np.float64),
+            np.asarray(result.outcome, dtype=np.int64),
+            np.asarray(moves, dtype=np.int64),
+            np.asarray(result.final_q, dtype=np.float64),
+            np.asarray(result.start_distance_cm, dtype=np.float64),
+        )
+
+    def run(self, networks: Sequence[ControllerNetwork], trials: TrialSet) -> Outcomes:
+        """Network ``i`` on trial ``i`` (all of one stage)."""
+        stages = {n.stage for n in networks}
+        if len(stages) != 1:
+            raise InvalidArgument(f"networks of one stage expected, got {sorted(stages)}")
+        w_in = np.stack([n.w_in for n in networks])
+        w_out = np.stack([n.w_out for n in networks])
+        return self.run_matrices(w_in, w_out, trials, stages.pop())
+
+
+def sample_trials(
+    robot: Oscar6,
+    targets: FloatArray,
+    rngs: Sequence[np.random.Generator],
+    runner: TrialRunner,
+    blocked: Sequence[bool] = (),
+) -> TrialSet:
+    """One trial per generator: a random placement and target valid together, a random start.
+
+    Where ``blocked[i]`` is true, trial ``i`` is drawn again until its box is in the way: the
+    straight line from the start hand position to the target passes within the hand radius of
+    the box (:func:`box_in_the_way`).
+    """
+    placements, tasks, chosen = [], [], []
+    hard = list(blocked) + [False] * (len(rngs) - len(blocked))
+    fixed: dict[int, FloatArray] = {}
+    for i, rng in enumerate(rngs):
+        while True:
+            k = int(rng.integers(N_PAPER_PLACEMENTS))
+            target = targets[int(rng.integers(len(targets)))]
+            task = runner.task(k, PRIMARY_STEP_DEG)
+            if not task.valid_target(target):
+                continue
+            if not hard[i]:
+                break
+            start = task.sample_start(rng)
+            if box_in_the_way(robot, task, start, target):
+                fixed[i] = start
+                break
+        placements.append(k)
+        tasks.append(task)
+        chosen.append(target)
+    rest = [i for i in range(len(rngs)) if i not in fixed]
+    starts = np.zeros((len(rngs), robot.nq))
+    if rest:
+        starts[rest] = sample_starts_by_task(
+            [tasks[i] for i in rest], [rngs[i] for i in rest], runner.world
+        )
+    for i, start in fixed.items():
+        starts[i] = start
+    return TrialSet(np.array(placements, np.int64), starts, np.array(chosen).reshape(-1, 3))
+
+
+def box_in_the_way(
+    robot: Oscar6, task: ReachTask, start_q: FloatArray, target: FloatArray, n: int = 32
+) -> bool:
+    """Whether the straight line from the start hand position to ``target`` [m] passes within
+    the hand radius of one of the task's obstacles (so the direct path would hit it)."""
+    hand = robot.hand_position(start_q)
+    points = hand + np.linspace(0.0, 1.0, n)[:, None] * (np.asarray(target) - hand)
+    radius = task.checker.hand_radius_m
+    return any(bool(np.min(o.distance(points)) < radius) for o in task.scene.obstacles)
+
+
+def training_trials(
+    robot: Oscar6, config: EvolutionConfig, generation: int, runner: TrialRunner
+) -> TrialSet:
+    """The generation's training trials, ``trials_per_network`` per blueprint.
+
+    Network ``i``'s trial ``j`` is row ``i * trials_per_network + j``. Each trial is drawn from
+    its own stream: ``(seed, generation, 2, i)`` for ``j = 0`` (the paper's single trial) and
+    ``(seed, generation, 2, i, j)`` after it; with ``common_trials`` every network gets the
+    same trials, ``(seed, generation, 4, j)``.
+    """
+    k = config.trials_per_network
+    if config.common_trials:
+        shared = [
+            np.random.default_rng([config.seed, generation, _STREAM_COMMON, j]) for j in range(k)
+        ]
+        blocked = [j < config.blocked_trials for j in range(k)]
+        one = sample_trials(robot, paper_targets().train, shared, runner, blocked)
+        rows = np.tile(np.arange(k), config.params.n_blueprints)
+        return TrialSet(one.placement[rows], one.start_q[rows], one.target[rows])
+    rngs = [
+        np.random.default_rng([config.seed, generation, _STREAM_TRAIN, i] + ([j] if j else []))
+        for i in range(config.params.n_blueprints)
+        for j in range(k)
+    ]
+    return sample_trials(robot, paper_targets().train, rngs, runner)
+
+
+def validation_trials(robot: Oscar6, seed: int, runner: TrialRunner, n: int = 50) -> TrialSet:
+    """The run's ``n`` validation trials: training targets, placements and starts drawn once
+    per run from ``(seed, 5, i)`` (``select_on="validation"`` chooses the best network on
+    them, so that the test set only reports)."""
+    rngs = [np.random.default_rng([seed, _STREAM_VALIDATION, i]) for i in range(n)]
+    return sample_trials(robot, paper_targets().train, rngs, runner)
+
+
+def test_trials(robot: Oscar6, seed: int, runner: TrialRunner) -> TrialSet:
+    """The run's 50 test trials (one per test target, placement and start fixed per run)."""
+    test = paper_targets().test
+    placements, tasks, rngs = [], [], []
+    for i, target in enumerate(test):
+        rng = np.random.default_rng([seed, _STREAM_TEST, i])
+        while True:
+            k = int(rng.integers(N_PAPER_PLACEMENTS))
+            task = runner.task(k, PRIMARY_STEP_DEG)
+            if task.valid_target(target):
+                break
+        placements.append(k)
+        tasks.append(task)
+        rngs.append(rng)
+    starts = sample_starts_by_task(tasks, rngs, runner.world)
+    return TrialSet(np.array(placements, np.int64), starts, test.copy())

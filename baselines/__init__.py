@@ -18,7 +18,14 @@ BASELINES: dict[str, Callable[[Oscar6], Controller]] = {
     "dls": lambda robot: DLSController(robot),
     "joint-path": lambda robot: JointPathController(robot),
     "camera-linear": lambda robot: CameraLinearController(robot),
+    "planner": lambda robot: _planner(robot),
 }
+
+
+def _planner(robot: Oscar6) -> Controller:
+    from baselines.planner import PlannerController  # needs OMPL: imported when asked for
+
+    return PlannerController(robot)
 
 
 def make_baseline(name: str, robot: Oscar6) -> Controller:

@@ -334,7 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
     which = ev.add_mutually_exclusive_group(required=True)
     which.add_argument("--controller", metavar="PATH", help="a saved ControllerNetwork (.npz)")
     which.add_argument(
-        "--baseline", metavar="NAME", help="a baseline controller: dls, joint-path or camera-linear"
+        "--baseline",
+        metavar="NAME",
+        help="a baseline controller: dls, joint-path, camera-linear or planner",
     )
     ev.add_argument("--mode", default="hand", help="collision mode: hand (paper) or full_arm")
     ev.add_argument("--seed", type=int, default=0, help="seed of the start configurations")

@@ -1,7 +1,9 @@
 """The controller interface of the reach task: an observation in, joint steps and stop out.
 
 A controller is any object with ``act(observation) -> Action`` (and optionally ``reset()``,
-called at the start of every trial). The observation carries everything a controller may use:
+called at the start of every trial, and ``begin(task, start_q, target)``, called after it with
+the :class:`~oscar_kit.task.ReachTask` of the trial, for controllers that need the scene, such
+as a motion planner). The observation carries everything a controller may use:
 the paper's 9 inputs (:attr:`Observation.vector`, target − hand in cm capped to ±10 cm, then
 the six proximity sensors in cm) and, for model-based controllers such as the DLS baseline, the
 joint configuration and the hand and target positions in SI units.

@@ -206,6 +206,10 @@ class ReachTask:
     ) -> Episode:
         """Run one trial and return its :class:`Episode`.
 
+        The controller's ``reset()`` (if it has one) is called first, then its
+        ``begin(task, start_q, target)`` (if it has one) with this task, so that a controller
+        that plans, such as the ``planner`` baseline, knows the scene of the trial.
+
         Raises:
             InvalidConfiguration: The start is out of limits or in collision.
             ControllerError: The controller returned a malformed action.
@@ -221,6 +225,9 @@ class ReachTask:
         reset = getattr(controller, "reset", None)
         if callable(reset):
             reset()
+        begin = getattr(controller, "begin", None)
+        if callable(begin):  # a controller that plans gets the task, the start and the target
+            begin(self, q.copy(), target_m.copy())
         n_ctrl = len(self.controlled)
         halt = np.zeros((1, n_ctrl))
         while trial.running:

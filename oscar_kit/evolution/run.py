@@ -31,6 +31,7 @@ from oscar_kit.evolution.config import LOG_DISTANCE_EPS_CM, EvolutionConfig
 from oscar_kit.evolution.trials import (
     Outcomes,
     TrialRunner,
+    TrialSet,
     test_trials,
     training_trials,
     validation_trials,
@@ -216,6 +217,20 @@ class EvolutionRun:
         if self._validation is None:
             return None
         return self.runner.run_matrices(net.w_in, net.w_out, self._validation, net.stage)
+
+    def test_and_validate(self, net: ControllerNetwork) -> tuple[Outcomes, Outcomes | None]:
+        """:meth:`test` and :meth:`validate` as one batch of trials (the same results: every
+        trial's result is independent of its batch; one batch costs half the loop overhead)."""
+        if self._validation is None:
+            return self.test(net), None
+        both = TrialSet(
+            np.concatenate([self._test.placement, self._validation.placement]),
+            np.concatenate([self._test.start_q, self._validation.start_q]),
+            np.concatenate([self._test.target, self._validation.target]),
+        )
+        out = self.runner.run_matrices(net.w_in, net.w_out, both, net.stage)
+        n = len(self._test)
+        return _rows(out, slice(0, n)), _rows(out, slice(n, None))
 
     def close(self) -> None:
         """Stop the rollout workers (if any)."""
@@ -448,9 +463,8 @@ class EvolutionRun:
             info, train = seen["info"], seen["train"]
             fitness, champion = info.fitness, info.best_index
             net = self._network(info.networks, champion)
-            tested = self.test(net)
+            tested, validated = self.test_and_validate(net)
             metrics = _trial_metrics(tested)
-            validated = self.validate(net)
             if validated is not None:
                 metrics.update({f"validation_{k}": v for k, v in _trial_metrics(validated).items()})
             key = "mean_distance_cm" if validated is None else "validation_mean_distance_cm"
@@ -533,6 +547,18 @@ def replace_network(net: ControllerNetwork, metadata: dict[str, Any]) -> Control
         metadata,
         net.input_scale,
         net.output_scale,
+    )
+
+
+def _rows(outcomes: Outcomes, rows: slice) -> Outcomes:
+    """The results of some of the trials."""
+    return Outcomes(
+        outcomes.score[rows],
+        outcomes.final_distance_cm[rows],
+        outcomes.outcome[rows],
+        outcomes.moves[rows],
+        outcomes.final_q[rows],
+        outcomes.start_distance_cm[rows],
     )
 
 

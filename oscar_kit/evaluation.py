@@ -294,6 +294,7 @@ def evaluate(
     progress: bool = False,
     joint_limits: JointLimitRule | None = None,
     rules: ReachRules | None = None,
+    scenes: Sequence[Scene] | None = None,
 ) -> Report:
     """Run the design §5 test protocol for ``controller``.
 
@@ -316,14 +317,26 @@ def evaluate(
         progress: Show a progress bar (stderr).
         joint_limits: The joint-limit rule, ``"saturate"`` or ``"end"``.
         rules: All the trial rules as one value.
+        scenes: Scenes to run the protocol in instead of the 12 paper placements (e.g. a
+            generated benchmark's, :func:`oscar_kit.scene_gen.load_benchmark`); a report's
+            placement index is then the scene's index.
     """
     rules = replay_rules(controller, rules, mode, step_limit_deg, max_moves, joint_limits)
     robot = Oscar6() if robot is None else robot
     start = time.perf_counter()
-    ks = _placements(placements)
-    scenes = {k: paper_scene(k) for k in ks}
-    trials, skipped = protocol_trials(robot, seed, targets, ks, [scenes[k] for k in ks])
-    tasks = {k: ReachTask(robot, scenes[k], rules=rules) for k in ks}
+    if scenes is None:
+        ks = _placements(placements)
+        scene_of = {k: paper_scene(k) for k in ks}
+    else:
+        given = list(scenes)
+        if not given:
+            raise InvalidArgument("scenes must not be empty")
+        if placements is not None:
+            raise InvalidArgument("give placements (paper scenes) or scenes, not both")
+        ks = list(range(len(given)))
+        scene_of = dict(enumerate(given))
+    trials, skipped = protocol_trials(robot, seed, targets, ks, [scene_of[k] for k in ks])
+    tasks = {k: ReachTask(robot, scene_of[k], rules=rules) for k in ks}
     iterator: Iterable[Trial] = trials
     if progress:
         from tqdm import tqdm

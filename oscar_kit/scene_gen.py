@@ -32,6 +32,7 @@ from oscar_kit.errors import FileFormatError, InvalidArgument, UnknownName, chec
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import Obstacle, Scene
 from oscar_kit.targets import paper_targets
+from oscar_kit.task import ReachTask
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -132,8 +133,6 @@ def valid_scene(scene: Scene, robot: Oscar6, spec: SceneSpec, rng: np.random.Gen
     margin = np.array([scene.obstacle_distance(t) >= MARGIN_M for t in test])
     if int(margin.sum()) < spec.min_valid_targets:
         return False
-    from oscar_kit.task import ReachTask  # the task imports the world, which imports scenes
-
     try:
         ReachTask(robot, scene, mode="full_arm").sample_start(rng, max_tries=2000)
     except InvalidArgument:

@@ -4,8 +4,11 @@ At the start of each trial (:meth:`PlannerController.begin`, which :meth:`oscar_
 .rollout` calls with the task) it plans in the space of the three controlled joints, within
 their limits, from the start to an inverse-kinematics solution of the target
 (:class:`oscar_kit.ik.ElbowArmIK`; every solution that is within the limits and collision-free
-is a goal), with the whole arm checked against the task's scene by python-fcl
-(:class:`oscar_kit.CollisionChecker` in ``"full_arm"`` mode) as the validity checker. The
+is a goal), with the task's scene checked by python-fcl (:class:`oscar_kit.CollisionChecker`)
+as the validity checker: by default under the task's own collision mode (the whole arm in
+``"full_arm"`` mode; the hand sphere in the paper's ``"hand"`` mode, where the planner is then
+the reference for what a controller that knows the scene reaches under the paper's rule), or
+under a fixed ``collision_mode``. The
 simplified path is then cut into moves of at most the step limit per joint and executed under
 the task's own rules, so a path that grazes an obstacle between OMPL's checks still counts as a
 collision. It sees every obstacle: the upper reference for avoidance, as DLS (which sees none)
@@ -30,7 +33,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.collision import CollisionChecker
+from oscar_kit.collision import CollisionChecker, Mode, check_mode
 from oscar_kit.controller import PRIMARY_STEP_DEG, Action, Observation
 from oscar_kit.errors import DependencyNotInstalled, InvalidArgument, check_positive
 from oscar_kit.ik import ElbowArmIK
@@ -56,7 +59,7 @@ def _ompl() -> tuple[Any, Any, Any]:
 
 
 class PlannerController:
-    """RRT-Connect in joint space with the whole arm as the collision model.
+    """RRT-Connect in joint space with the task's collision model (or a fixed one).
 
     Args:
         robot: The arm (the default OSCAR-6 if omitted); it must suit :class:`ElbowArmIK`.
@@ -64,6 +67,8 @@ class PlannerController:
         seed: Seed of OMPL's process-wide random generator (see the module docstring).
         step_limit_deg: Largest step of a joint per executed move [deg].
         resolution_deg: Joint-space spacing of OMPL's validity checks along an edge [deg].
+        collision_mode: The collision model the planner plans against: ``None`` (the task's
+            mode), ``"full_arm"`` or ``"hand"``.
 
     Attributes:
         history: One record per planned trial: ``solved``, ``no_goal`` (no inverse-kinematics
@@ -81,12 +86,16 @@ class PlannerController:
         seed: int = 0,
         step_limit_deg: float = PRIMARY_STEP_DEG,
         resolution_deg: float = 1.0,
+        collision_mode: str | None = None,
     ) -> None:
         check_positive(
             timeout_s=timeout_s, step_limit_deg=step_limit_deg, resolution_deg=resolution_deg
         )
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise InvalidArgument(f"seed must be an integer >= 0, got {seed!r}")
+        self.collision_mode: Mode | None = (
+            None if collision_mode is None else check_mode(collision_mode)
+        )
         self.robot = Oscar6() if robot is None else robot
         self.ik = ElbowArmIK(self.robot)
         self.timeout_s = float(timeout_s)
@@ -94,7 +103,7 @@ class PlannerController:
         self.step_limit_rad = math.radians(step_limit_deg)
         self.resolution_rad = math.radians(resolution_deg)
         self._ctrl = list(self.robot.controlled)
-        self._checkers: dict[int, CollisionChecker] = {}
+        self._checkers: dict[tuple[int, str], CollisionChecker] = {}
         self._moves: list[FloatArray] = []
         self._no_goal = False
         self.history: list[dict[str, float]] = []
@@ -115,7 +124,7 @@ class PlannerController:
 
     def begin(self, task: Any, start_q: FloatArray, target: FloatArray) -> None:
         """Plan the trial (``task`` is the :class:`oscar_kit.ReachTask` about to run it)."""
-        checker = self._checker(task.scene)
+        checker = self._checker(task.scene, self.collision_mode or task.mode)
         started = time.perf_counter()
         self._no_goal = False
         path = self._plan(checker, np.asarray(start_q, dtype=np.float64), np.asarray(target))
@@ -144,10 +153,10 @@ class PlannerController:
         return Action(dq)
 
     # ------------------------------------------------------------------ planning
-    def _checker(self, scene: Any) -> CollisionChecker:
-        key = id(scene)
+    def _checker(self, scene: Any, mode: Mode) -> CollisionChecker:
+        key = (id(scene), mode)
         if key not in self._checkers:
-            self._checkers[key] = CollisionChecker(self.robot, scene, mode="full_arm")
+            self._checkers[key] = CollisionChecker(self.robot, scene, mode=mode)
         return self._checkers[key]
 
     def _free(self, checker: CollisionChecker, q_ctrl: FloatArray, base: FloatArray) -> bool:

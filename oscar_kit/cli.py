@@ -107,6 +107,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     mode = check_mode(args.mode)
     robot = Oscar6()
     controller = _load_controller(args, robot)
+    scenes = None
+    if args.scenes != "paper":
+        from oscar_kit.scene_gen import load_benchmark
+
+        scenes = load_benchmark(args.scenes).test
     report = evaluate(
         controller,
         mode=mode,
@@ -114,6 +119,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         robot=robot,
         progress=not args.json,
         joint_limits=None if args.joint_limits is None else check_joint_limits(args.joint_limits),
+        scenes=scenes,
+        sensors=args.sensors,
     )
     if args.json:
         print(json.dumps(report.to_dict()))
@@ -146,6 +153,12 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
         settings["generations"] = args.generations
     if args.joint_limits is not None:
         settings["joint_limits"] = check_joint_limits(args.joint_limits)
+    if args.sensors is not None:
+        settings["sensors"] = args.sensors
+    if args.sensor_noise is not None:
+        settings["sensor_noise_cm"] = args.sensor_noise
+    if args.sensor_dropout is not None:
+        settings["sensor_dropout"] = args.sensor_dropout
     from oscar_kit.files import check_output_dir
 
     if args.primary is not None:
@@ -346,6 +359,20 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="RULE",
         help=JOINT_LIMITS_HELP + " (default: the rule a network was evolved under, else saturate)",
     )
+    ev.add_argument(
+        "--sensors",
+        default=None,
+        metavar="LAYOUT",
+        help="sensor layout: paper or arm (default: the layout a network was evolved with, "
+        "else paper); a network evolved with another layout is refused",
+    )
+    ev.add_argument(
+        "--scenes",
+        default="paper",
+        metavar="NAME",
+        help="paper (the 12 placements) or a generated benchmark (mixed-v1: its held-out "
+        "test scenes)",
+    )
     ev.add_argument("--json", action="store_true", help="print the report as one JSON object")
     ev.set_defaults(func=_cmd_evaluate)
 
@@ -384,6 +411,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="run rollouts on Ray: local (start one on 127.0.0.1), auto, or HOST:PORT",
     )
     evo.add_argument("--joint-limits", default="saturate", metavar="RULE", help=JOINT_LIMITS_HELP)
+    evo.add_argument(
+        "--sensors",
+        default=None,
+        metavar="LAYOUT",
+        help="the networks' sensor layout: paper (6 hand sensors, 9 inputs) or arm (also two "
+        "rings of 4 on the forearm, 17 inputs); docs/sensor_layouts.md",
+    )
+    evo.add_argument("--sensor-noise", type=float, metavar="CM", help="Gaussian noise [cm]")
+    evo.add_argument(
+        "--sensor-dropout", type=float, metavar="P", help="probability of a missed reading"
+    )
     evo.add_argument("--json", action="store_true", help="print a JSON summary only")
     evo.set_defaults(func=_cmd_evolve)
 

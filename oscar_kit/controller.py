@@ -66,7 +66,8 @@ class Observation:
         q: Full joint configuration [rad], shape (nq,), read-only.
         hand: Hand position in the world frame [m], shape (3,).
         target: Target position in the world frame [m], shape (3,).
-        sensors_cm: The six proximity sensors (world −x, +x, −y, +y, +z, −z) [cm].
+        sensors_cm: The proximity sensors [cm]: the paper's six on the hand (world −x, +x,
+            −y, +y, +z, −z), or those of the task's sensor layout.
         move: Number of moves made so far in this trial.
         camera_rotation: Orientation of the end-effector camera frame in the world (3x3,
             columns = camera axes); the identity gives world-axis offsets.
@@ -92,7 +93,7 @@ class Observation:
 
     @property
     def vector(self) -> FloatArray:
-        """The 9 network inputs: capped offset [cm] then the six sensors [cm]."""
+        """The network inputs: capped offset [cm] then the sensors [cm] (9 for the paper)."""
         return np.concatenate([self.offset_cm, self.sensors_cm])
 
     @property

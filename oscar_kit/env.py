@@ -4,7 +4,8 @@ Importing this module registers ``OscarReach-v0``. One episode is one trial of
 :class:`~oscar_kit.task.ReachTask`:
 
 * observation, ``Box(9,)`` float32: target − hand [cm] capped to ±10, then the six proximity
-  sensors [cm] (world −x, +x, −y, +y, +z, −z), range 0..10;
+  sensors [cm] (world −x, +x, −y, +y, +z, −z), range 0..10; under another sensor layout
+  (``rules.sensors``) ``Box(3 + sensors,)``, the layout's sensors in its order;
 * action, ``Box(7,)`` float32, design §4 order ``[dir1, mag1, dir2, mag2, dir3, mag3, override]``:
   joint *i* moves by ``sign(dir_i) * mag_i * step_limit`` (``dir`` in [-1, 1], ``mag`` in
   [0, 1]); ``override > 0`` stops the arm without moving;
@@ -36,9 +37,9 @@ from oscar_kit.reach.results import row_distances
 from oscar_kit.reach.rules import OUTCOMES, JointLimitRule, ReachRules, as_rules
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import N_PAPER_PLACEMENTS, paper_scene
-from oscar_kit.sensors import SENSOR_RANGE_M
 from oscar_kit.targets import Targets, paper_targets
 from oscar_kit.task import ReachTask
+from oscar_kit.world.layout import PAPER_LAYOUT, SensorLayout
 
 FloatArray = npt.NDArray[np.float64]
 ENV_ID = "OscarReach-v0"
@@ -84,7 +85,7 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
         self.step_limit_deg = self.rules.step_limit_deg
         self._targets = paper_targets()
         self._tasks: dict[int, ReachTask] = {}
-        self.observation_space, self.action_space = observation_spaces()
+        self.observation_space, self.action_space = observation_spaces(self.rules.sensors)
         self._task: ReachTask | None = None
         self._trial: Lockstep | None = None
         self._q = self.robot.neutral()
@@ -164,11 +165,13 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
         }
 
 
-def observation_spaces() -> tuple[spaces.Box, spaces.Box]:
-    """The observation and action spaces of one arm (see the module docstring)."""
-    sensor_cm = SENSOR_RANGE_M * 100.0
-    low = np.array([-TARGET_CAP_CM] * 3 + [0.0] * 6, dtype=np.float32)
-    high = np.array([TARGET_CAP_CM] * 3 + [sensor_cm] * 6, dtype=np.float32)
+def observation_spaces(layout: SensorLayout | None = None) -> tuple[spaces.Box, spaces.Box]:
+    """The observation and action spaces of one arm (see the module docstring); the
+    observation has 3 + the layout's sensors entries (9 for the paper's)."""
+    layout = PAPER_LAYOUT if layout is None else layout
+    n = layout.n_sensors
+    low = np.array([-TARGET_CAP_CM] * 3 + [0.0] * n, dtype=np.float32)
+    high = np.array([TARGET_CAP_CM] * 3 + [layout.range_cm] * n, dtype=np.float32)
     actions = spaces.Box(
         np.array([-1, 0, -1, 0, -1, 0, -1], dtype=np.float32),
         np.ones(7, dtype=np.float32),

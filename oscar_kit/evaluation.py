@@ -21,7 +21,7 @@ import numpy.typing as npt
 from oscar_kit.collision import Mode
 from oscar_kit.controller import Action, Controller, Observation
 from oscar_kit.errors import InvalidArgument, InvalidPlacement, check_seed
-from oscar_kit.reach.rules import ReachRules, replay_rules
+from oscar_kit.reach.rules import ReachRules, check_sensors, replay_rules
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import N_PAPER_PLACEMENTS, Scene, paper_scene
 from oscar_kit.targets import paper_targets
@@ -33,6 +33,7 @@ from oscar_kit.task import (
     ReachTask,
     sample_starts_by_task,
 )
+from oscar_kit.world.layout import SensorLayout, get_layout
 from oscar_kit.world.model import World
 
 FloatArray = npt.NDArray[np.float64]
@@ -295,6 +296,7 @@ def evaluate(
     joint_limits: JointLimitRule | None = None,
     rules: ReachRules | None = None,
     scenes: Sequence[Scene] | None = None,
+    sensors: str | SensorLayout | None = None,
 ) -> Report:
     """Run the design §5 test protocol for ``controller``.
 
@@ -320,8 +322,14 @@ def evaluate(
         scenes: Scenes to run the protocol in instead of the 12 paper placements (e.g. a
             generated benchmark's, :func:`oscar_kit.scene_gen.load_benchmark`); a report's
             placement index is then the scene's index.
+        sensors: The sensor layout (a name in :data:`oscar_kit.world.layout.LAYOUTS` or a
+            layout); an evolved network's own if omitted. A network evolved with another
+            layout is refused.
     """
     rules = replay_rules(controller, rules, mode, step_limit_deg, max_moves, joint_limits)
+    if sensors is not None:
+        rules = rules.replace(sensors=get_layout(sensors))
+    check_sensors(controller, rules)
     robot = Oscar6() if robot is None else robot
     start = time.perf_counter()
     if scenes is None:

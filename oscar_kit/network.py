@@ -31,6 +31,7 @@ from oscar_kit.controller import (
 )
 from oscar_kit.errors import FileFormatError, InvalidArgument
 from oscar_kit.reach.rules import MAX_MOVES, JointLimitRule, ReachRules, check_joint_limits
+from oscar_kit.world.layout import SensorLayout, get_layout
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -58,7 +59,8 @@ def decode_neurons(
 
     A label in ``0..n_inputs-1`` connects that input to the neuron, a label in
     ``n_inputs..n_inputs+n_outputs-1`` connects the neuron to output ``label - n_inputs``;
-    repeated labels add up (SANE's encoding). The defaults are the 9-16-7 controller's.
+    repeated labels add up, in gene order (SANE's encoding). The defaults are the 9-16-7
+    controller's.
 
     Args:
         labels: Gene labels, shape (..., hidden, genes).
@@ -79,8 +81,13 @@ def decode_neurons(
     n_units = n_inputs + n_outputs
     if labels.size and (labels.min() < 0 or labels.max() >= n_units):
         raise InvalidArgument(f"gene labels must be in 0..{n_units - 1}")
-    one_hot = labels[..., None] == np.arange(n_units)  # (..., hidden, genes, units)
-    per_unit = np.einsum("...g,...gu->...u", weights, one_hot)  # (..., hidden, units)
+    # Each neuron's genes added into its units, in gene order (a scatter-add).
+    lead, genes = labels.shape[:-1], labels.shape[-1]
+    rows = math.prod(lead)
+    slots = np.arange(rows)[:, None] * n_units + labels.reshape(rows, genes)
+    per_unit = np.bincount(slots.ravel(), weights.reshape(-1), minlength=rows * n_units).reshape(
+        *lead, n_units
+    )  # (..., hidden, units)
     w_in = per_unit[..., :n_inputs]
     w_out = np.swapaxes(per_unit[..., n_inputs:], -1, -2)
     return np.ascontiguousarray(w_in), np.ascontiguousarray(w_out)
@@ -117,7 +124,9 @@ class ControllerNetwork:
         stage: ``"primary"`` (5° steps) or ``"secondary"`` (1° steps).
         metadata: Free-form provenance (seed, mode, command, version, ...), JSON-serialisable.
             ``metadata["joint_limits"]`` is the joint-limit rule the network was evolved
-            under (:attr:`joint_limits`).
+            under (:attr:`joint_limits`); ``metadata["sensors"]`` the sensor layout it reads
+            (:attr:`layout`: a layout's dict or name; the paper's six hand sensors if absent),
+            which sets its number of inputs (3 + the layout's sensors).
         input_scale: Every input is multiplied by this before the hidden layer (1.0: the
             paper's raw centimetres). The paper fixes the inputs, not the scale of the weights
             that read them; a scale of 0.1 puts the capped offsets in [-1, 1] and the free
@@ -151,7 +160,8 @@ class ControllerNetwork:
             raise InvalidArgument("network weights must be finite")
         self.input_scale = check_scale("input_scale", self.input_scale)
         self.output_scale = check_scale("output_scale", self.output_scale)
-        w_in, w_out = decode_neurons(self.labels, self.weights)
+        self.layout: SensorLayout = get_layout(self.metadata.get("sensors"))
+        w_in, w_out = decode_neurons(self.labels, self.weights, self.layout.n_inputs)
         self.w_in = w_in * self.input_scale if self.input_scale != 1.0 else w_in
         self.w_out = w_out * self.output_scale if self.output_scale != 1.0 else w_out
 
@@ -180,14 +190,18 @@ class ControllerNetwork:
         """
         a = np.asarray(w_in, dtype=np.float64)
         b = np.asarray(w_out, dtype=np.float64)
-        if a.shape != (N_HIDDEN, N_INPUTS) or b.shape != (N_OUTPUTS, N_HIDDEN):
+        meta = {} if metadata is None else dict(metadata)
+        n_inputs = get_layout(meta.get("sensors")).n_inputs
+        if a.shape != (N_HIDDEN, n_inputs) or b.shape != (N_OUTPUTS, N_HIDDEN):
             raise InvalidArgument(
-                f"w_in must have shape ({N_HIDDEN}, {N_INPUTS}) and w_out ({N_OUTPUTS}, "
+                f"w_in must have shape ({N_HIDDEN}, {n_inputs}) (the inputs of the sensor layout "
+                f"in metadata['sensors'], the paper's if absent) and w_out ({N_OUTPUTS}, "
                 f"{N_HIDDEN}); got {a.shape} and {b.shape}"
             )
-        labels = np.broadcast_to(np.arange(N_UNITS), (N_HIDDEN, N_UNITS)).copy()
+        n_units = n_inputs + N_OUTPUTS
+        labels = np.broadcast_to(np.arange(n_units), (N_HIDDEN, n_units)).copy()
         weights = np.concatenate([a, b.T], axis=1)
-        return cls(labels, weights, stage, {} if metadata is None else dict(metadata))
+        return cls(labels, weights, stage, meta)
 
     @property
     def step_limit_deg(self) -> float:
@@ -207,14 +221,20 @@ class ControllerNetwork:
         """The trial rules the network was evolved under, and is replayed under.
 
         The stage's step limit, and from :attr:`metadata` the collision mode (``"hand"`` if
-        not recorded), the moves per trial (40) and :attr:`joint_limits`.
+        not recorded), the moves per trial (40), :attr:`joint_limits` and :attr:`layout`.
         """
         return ReachRules(
             mode=str(self.metadata.get("mode", "hand")),  # type: ignore[arg-type]
             step_limit_deg=self.step_limit_deg,
             max_moves=int(self.metadata.get("max_moves", MAX_MOVES)),
             joint_limits=self.joint_limits,
+            sensors=self.layout,
         )
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of inputs: 3 offset components and the layout's sensors (9 for the paper)."""
+        return self.layout.n_inputs
 
     @property
     def step_limit_rad(self) -> float:
@@ -227,11 +247,14 @@ class ControllerNetwork:
         return str(self.metadata.get("name", f"sane-{self.stage}"))
 
     def outputs(self, x: npt.ArrayLike) -> FloatArray:
-        """The 7 output activations for network inputs ``x`` (shape (9,) or (n, 9))."""
+        """The 7 output activations for network inputs ``x`` (shape (k,) or (n, k), k =
+        :attr:`n_inputs`)."""
         arr = np.asarray(x, dtype=np.float64)
-        if arr.shape[-1:] != (N_INPUTS,):
+        if arr.shape[-1:] != (self.n_inputs,):
             raise InvalidArgument(
-                f"network inputs must have last dimension {N_INPUTS}, got {arr.shape}"
+                f"network inputs must have last dimension {self.n_inputs} (3 offsets and the "
+                f"{self.layout.n_sensors} sensors of layout {self.layout.name!r}), got "
+                f"{arr.shape}"
             )
         return forward(self.w_in, self.w_out, arr)
 

@@ -139,12 +139,19 @@ class ReachTask:
 
     # ------------------------------------------------------------------ rules (batches of one)
     def observe(self, q: FloatArray, target: FloatArray, move: int) -> Observation:
-        """The observation at configuration ``q``."""
+        """The observation at configuration ``q`` (the rules' sensor layout, noise-free)."""
         q_ro = np.array(q, dtype=np.float64)
         q_ro.setflags(write=False)
         poses = self.world.contacts(self.mode).body_poses(q_ro[None, :], camera=True)
         hand = poses.translation[0, self.world.contacts(self.mode).hand_body()].copy()
-        sensors = self.world.sensors.read_cm(hand[None, :], _SCENE0)[0]
+        layout = self.rules.sensors.without_noise()
+        if layout.is_paper:
+            sensors = self.world.sensors.read_cm(hand[None, :], _SCENE0)[0]
+        else:
+            arm = self.world.contacts("full_arm").body_poses(q_ro[None, :])
+            sensors = self.world.layout_sensors(layout).read_cm(
+                arm.rotation, arm.translation, arm.half_axis, _SCENE0
+            )[0]
         rotation = poses.camera_rotation
         if rotation is None:  # body_poses(camera=True) always has it
             raise InvalidArgument("camera rotations are needed for the target offset")

@@ -85,7 +85,7 @@ class OscarReachVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._scenes = paper_scenes()
         self._world = World(self.robot, self._scenes, kernel=kernel)
         self._tasks: dict[int, ReachTask] = {}
-        single_obs, single_act = observation_spaces()
+        single_obs, single_act = observation_spaces(self.rules.sensors)
         self.single_observation_space = single_obs
         self.single_action_space = single_act
         self.observation_space = batch_space(single_obs, num_envs)

@@ -1,4 +1,6 @@
-"""The compiled hand-mode move equals the numpy world bit for bit, and falls back where it must."""
+"""The compiled hand-mode move equals the numpy world bit for bit, and falls back where it must;
+the fused trial loop (the network's forward pass compiled with the move) equals it to rounding,
+with every outcome and move count identical."""
 
 from __future__ import annotations
 
@@ -24,9 +26,69 @@ def _identical(a: BatchResult, b: BatchResult) -> None:
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
 
 
+def _equal_to_rounding(a: BatchResult, b: BatchResult) -> None:
+    """The fused loop's stated tolerance: the same outcome and move count in every trial, and
+    configurations within 1e-9 rad (its forward pass rounds differently, see the kernel)."""
+    np.testing.assert_array_equal(a.outcome, b.outcome)
+    np.testing.assert_array_equal(a.moves, b.moves)
+    np.testing.assert_allclose(a.final_q, b.final_q, rtol=0, atol=1e-9)
+    for f in ("score", "final_distance_cm", "start_distance_cm"):
+        np.testing.assert_allclose(getattr(a, f), getattr(b, f), rtol=1e-9, atol=1e-7)
+
+
 @pytest.fixture(scope="module")
 def backends(robot):
-    return BatchedBackend(robot, kernel="numpy"), BatchedBackend(robot, kernel="compiled")
+    return BatchedBackend(robot, kernel="numpy"), BatchedBackend(
+        robot, kernel="compiled", fused=False
+    )
+
+
+@pytest.fixture(scope="module")
+def fused(robot):
+    backend = BatchedBackend(robot, kernel="compiled")
+    assert backend.fused
+    return backend
+
+
+@pytest.mark.parametrize("joint_limits", ["saturate", "end"])
+def test_fused_loop_equals_the_step_loop_to_rounding(
+    robot, backends, fused, joint_limits: str
+) -> None:
+    numpy_path, _ = backends
+    for seed in (0, 1):
+        trials = protocol_batch(robot, seed=seed)
+        w_in, w_out = moving_networks(np.random.default_rng(3 + seed), len(trials))
+        want = numpy_path.run(w_in, w_out, trials, mode="hand", joint_limits=joint_limits)
+        got = fused.run(w_in, w_out, trials, mode="hand", joint_limits=joint_limits)
+        _equal_to_rounding(got, want)
+        counts = want.counts()
+        assert counts["collision"] > 20 and counts["illegal"] > 20 and counts["max_moves"] > 20
+    # SANE's initial networks (wide weights, many stops) and the shipped ones.
+    trials = protocol_batch(robot, seed=2)
+    from oscar_kit.bench.workloads import random_networks
+
+    w_in, w_out = random_networks(np.random.default_rng(9), len(trials))
+    want = numpy_path.run(w_in, w_out, trials, mode="hand", joint_limits=joint_limits)
+    assert want.counts()["stopped"] > 50
+    _equal_to_rounding(fused.run(w_in, w_out, trials, mode="hand", joint_limits=joint_limits), want)
+    for stage in ("primary", "secondary"):
+        net = ok.load_pretrained(stage, mode="hand")
+        rules = net.rules.replace(mode="hand", joint_limits=joint_limits)
+        _equal_to_rounding(
+            fused.run(net.w_in, net.w_out, trials, rules),
+            numpy_path.run(net.w_in, net.w_out, trials, rules),
+        )
+
+
+def test_fused_loop_stops_on_non_finite_outputs(robot, fused) -> None:
+    trials = protocol_batch(robot, seed=0).take(np.arange(6))
+    w_in, w_out = moving_networks(np.random.default_rng(1), len(trials))
+    w_out = w_out.copy()
+    w_out[4, 0, :] = 1e308  # finite weights whose sum overflows
+    with pytest.raises(ok.OscarError, match="trial 4: network outputs must be finite"):
+        fused.run(w_in, w_out, trials, mode="hand")
+    with pytest.raises(ok.OscarError, match="trial 4: network outputs must be finite"):
+        BatchedBackend(robot, kernel="numpy").run(w_in, w_out, trials, mode="hand")
 
 
 @pytest.mark.parametrize("joint_limits", ["saturate", "end"])

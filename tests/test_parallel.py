@@ -4,13 +4,17 @@ identical whichever back-end runs them. The Ray test starts a local two-CPU inst
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
+import oscar_kit as ok
 from oscar_kit.bench.workloads import moving_networks, protocol_batch
 from oscar_kit.evolution import EvolutionConfig, EvolutionRun
 from oscar_kit.reach import ReachRules
 from oscar_kit.rollout import BatchedBackend, ProcessBackend, TrialBatch
+from oscar_kit.rollout.parallel import MIN_SPLIT_TRIALS
 from oscar_kit.sane import SANEParams
 
 from .conftest import run_ray_script
@@ -34,18 +38,31 @@ def _reference(robot, workload, mode):
     return BatchedBackend(robot).run(w_in, w_out, trials, mode=mode, step_limit_deg=5.0)
 
 
+def _pid(backend) -> int:
+    return os.getpid()
+
+
 @pytest.mark.parametrize("mode", ["hand", "full_arm"])
 def test_process_backend_equals_batched(robot, workload, mode) -> None:
     w_in, w_out, trials = workload
-    with ProcessBackend(robot, workers=2) as backend:
+    assert len(trials) >= MIN_SPLIT_TRIALS
+    with ProcessBackend(robot, workers=3) as backend:
+        early = backend.run(w_in, w_out, trials, mode=mode, step_limit_deg=5.0)
+        backend.wait_until_started()
+        # Two other processes and this one each run a job once started.
+        pids = backend.call(_pid, [(), (), ()])
+        assert pids[-1] == os.getpid() and sorted(pids[:2]) == sorted(backend.worker_pids())
         result = backend.run(w_in, w_out, trials, mode=mode, step_limit_deg=5.0)
-    _same(result, _reference(robot, workload, mode))
+    reference = _reference(robot, workload, mode)
+    _same(early, reference)
+    _same(result, reference)
     counts = result.counts()
     assert counts["collision"] > 0 and counts["illegal"] > 0
 
 
 _RAY_CHILD = """
 import json, numpy as np, ray, oscar_kit as ok
+import oscar_kit as ok
 from oscar_kit.bench.workloads import moving_networks, protocol_batch
 from oscar_kit.rollout import BatchedBackend, RayBackend
 robot = ok.Oscar6()
@@ -75,9 +92,23 @@ def test_ray_backend_on_a_local_two_cpu_instance(tmp_path) -> None:
     assert result["counts"]["collision"] > 0
 
 
-def test_evolution_history_identical_across_backends(robot, tmp_path) -> None:
-    params = SANEParams(n_neurons=80, n_blueprints=20)
-    base = dict(generations=3, seed=5, params=params, final_protocol=False, mode="full_arm")
+@pytest.mark.parametrize(
+    "variant",
+    [
+        {"mode": "full_arm"},
+        {"mode": "hand", "common_trials": True, "trials_per_network": 3},
+        {"mode": "hand", "trials_per_network": 2, "stage": "secondary"},
+    ],
+)
+def test_evolution_history_identical_across_backends(robot, tmp_path, variant) -> None:
+    """The workers draw their share of each generation's trials themselves (and run them): the
+    same history as one process, for paper, common and secondary-stage trials."""
+    params = SANEParams(n_neurons=80, n_blueprints=21)  # 21: unequal shares of networks
+    base = dict(generations=3, seed=5, params=params, final_protocol=False, **variant)
+    if variant.get("stage") == "secondary":
+        path = tmp_path / "primary.npz"
+        ok.load_pretrained("primary", "hand").save(path)
+        base["primary_path"] = str(path)
     one = EvolutionRun(EvolutionConfig(**base), tmp_path / "a", robot=robot, progress=False).run()
     two = EvolutionRun(
         EvolutionConfig(**base, workers=2), tmp_path / "b", robot=robot, progress=False

@@ -92,3 +92,18 @@ def test_a_second_seed_in_one_process_is_refused(robot) -> None:
     PlannerController(robot, seed=seed)
     with pytest.raises(ok.OscarError, match="process-wide"):
         PlannerController(robot, seed=seed + 1)
+
+
+def test_planner_plans_against_the_tasks_collision_mode(robot) -> None:
+    """In the paper's hand mode only the hand counts: every trial is solved and reached."""
+    planner = PlannerController(robot)
+    for scene, t in _trials(robot, placements=(4,), per=6):
+        task = ok.ReachTask(robot, scene, "hand")
+        ep = task.rollout(planner, t.start_q, t.target)
+        assert planner.history[-1]["solved"] == 1.0
+        assert ep.outcome == "stopped" and ep.final_distance_cm < 0.1
+    modes = {checker.mode for checker in planner._checkers.values()}
+    assert modes == {"hand"}
+    assert PlannerController(robot, collision_mode="full_arm").collision_mode == "full_arm"
+    with pytest.raises(ok.OscarError, match="mode"):
+        PlannerController(robot, collision_mode="arm")

@@ -99,6 +99,12 @@ def serial(robot: ok.Oscar6) -> SerialBackend:
 
 @pytest.fixture(scope="module")
 def batched(robot: ok.Oscar6) -> BatchedBackend:
+    """The step loop (bit-exact); the default fused loop is checked to its tolerance."""
+    return BatchedBackend(robot, fused=False)
+
+
+@pytest.fixture(scope="module")
+def fused(robot: ok.Oscar6) -> BatchedBackend:
     return BatchedBackend(robot)
 
 
@@ -288,7 +294,11 @@ def test_capsule_box_separation_is_conservative(rng: np.random.Generator) -> Non
 # ---------------------------------------------------------------------------- equivalence
 @pytest.mark.parametrize("mode", ok.MODES)
 def test_batched_equals_serial(
-    trials: TrialBatch, serial: SerialBackend, batched: BatchedBackend, mode: str
+    trials: TrialBatch,
+    serial: SerialBackend,
+    batched: BatchedBackend,
+    fused: BatchedBackend,
+    mode: str,
 ) -> None:
     n = len(trials)
     w_rand = random_networks(np.random.default_rng(11), n)
@@ -306,6 +316,12 @@ def test_batched_equals_serial(
         got = batched.run(w_in, w_out, batch, **kwargs)
         assert_same(got, want)
         assert_identical(got, want)  # in fact to the bit
+        # The default (fused, hand mode) loop: every outcome and move count, and the
+        # configurations to 1e-9 rad (its forward pass rounds differently).
+        quick = fused.run(w_in, w_out, batch, **kwargs)
+        assert np.array_equal(quick.outcome, want.outcome)
+        assert np.array_equal(quick.moves, want.moves)
+        assert np.max(np.abs(quick.final_q - want.final_q), initial=0.0) <= 1e-9
         for name, c in want.counts().items():
             counts[name] += c
         total += len(batch)
@@ -376,9 +392,11 @@ def test_secondary_stage(
 
 # ---------------------------------------------------------------------------- independence
 @pytest.mark.parametrize("mode", ok.MODES)
+@pytest.mark.parametrize("fused_loop", [False, True])
 def test_batch_size_independence(
-    robot: ok.Oscar6, trials: TrialBatch, batched: BatchedBackend, mode: str
+    robot: ok.Oscar6, trials: TrialBatch, mode: str, fused_loop: bool
 ) -> None:
+    batched = BatchedBackend(robot, fused=fused_loop)
     rng = np.random.default_rng(21)
     pick = rng.choice(len(trials), size=200, replace=False)
     batch = trials.take(pick)
@@ -400,7 +418,9 @@ def test_batch_size_independence(
     order = rng.permutation(200)
     shuffled = batched.run(w_in[order], w_out[order], batch.take(order), **kwargs)
     assert_identical(shuffled, full.take(order))
-    chunked = BatchedBackend(robot, chunk_size=16).run(w_in, w_out, batch, **kwargs)
+    chunked = BatchedBackend(robot, chunk_size=16, fused=fused_loop).run(
+        w_in, w_out, batch, **kwargs
+    )
     assert_identical(chunked, full)
 
 

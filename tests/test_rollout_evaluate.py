@@ -1,4 +1,6 @@
-"""The batched test protocol gives the serial ``evaluate`` report."""
+"""The batched test protocol gives the serial ``evaluate`` report: the same counts and
+percentages, and distances equal to rounding (hand mode runs the fused compiled loop, whose
+forward pass rounds differently from numpy's)."""
 
 from __future__ import annotations
 
@@ -9,13 +11,27 @@ from oscar_kit.pretrained import pretrained_two_stage
 from oscar_kit.rollout.evaluate import evaluate_networks
 
 
+def _close(a, b, where: str) -> None:
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), where
+        for key in a:
+            _close(a[key], b[key], f"{where}.{key}")
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _close(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and not where.split(".")[-1].startswith(("pct_", "n_")):
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-9), where
+    else:
+        assert a == b, where  # counts, shares of trials, names
+
+
 def _compare(fast, slow) -> None:
     a, b = fast.to_dict(), slow.to_dict()
     for report in (a, b):
         report.pop("wall_time_s")
         report.pop("controller")
-    assert a.pop("mean_score") == pytest.approx(b.pop("mean_score"), abs=1e-12)
-    assert a == b
+    _close(a, b, "report")
 
 
 @pytest.mark.parametrize("mode", ["hand", "full_arm"])

@@ -41,6 +41,22 @@ def test_label_decoding() -> None:
         decode_neurons(labels + 16, weights)
 
 
+def test_decoding_sums_repeated_labels_in_gene_order() -> None:
+    """Against a plain loop over genes (repeats are the rule: 12 genes over 16 units)."""
+    rng = np.random.default_rng(4)
+    labels = rng.integers(0, 16, size=(3, 16, 12))
+    labels[0] = rng.integers(0, 3, size=(16, 12))  # many triples
+    weights = rng.normal(0.0, 2.0, size=(3, 16, 12))
+    w_in, w_out = decode_neurons(labels, weights)
+    for b in range(3):
+        for h in range(16):
+            units = [0.0] * 16
+            for g in range(12):
+                units[labels[b, h, g]] = units[labels[b, h, g]] + weights[b, h, g]
+            assert w_in[b, h].tolist() == units[:9]
+            assert w_out[b, :, h].tolist() == units[9:]
+
+
 def test_network_round_trip_is_bit_exact(tmp_path) -> None:
     rng = np.random.default_rng(1)
     net = ControllerNetwork(

@@ -7,9 +7,9 @@ the network's forward pass on the observation, the joint update, the legality ch
 collision check (hand sphere, or the whole arm with its sub-steps) and the six sensors.
 
 Engines: ``serial`` (one trial at a time, numpy world), ``batched`` (lock-step, numpy world: the
-reference), ``compiled`` (lock-step with the compiled hand-mode move of
-:mod:`oscar_kit.world.compiled`; in full-arm mode, where the compiled move does not apply, it is
-not measured) and ``mujoco``.
+reference), ``compiled`` (the fused compiled loop of :mod:`oscar_kit.world.compiled`: each
+whole trial, network included, in one compiled loop, equal to the numpy path to rounding; in
+full-arm mode, where the compiled move does not apply, it is not measured) and ``mujoco``.
 
 The workload: ``n_trials`` trials in paper placement 2 (training targets valid there, seeded
 starts, :func:`~oscar_kit.bench.workloads.single_scene_batch`), the box MuJoCo's model gets,
@@ -196,9 +196,16 @@ def run_bench(
             if "compiled" in med:
                 entry["compiled_moves_per_s"] = med["compiled"]
                 entry["compiled_over_batched"] = med["compiled"] / med["batched"]
-                entry["compiled_equals_batched"] = all(
-                    np.array_equal(getattr(results["compiled"], f), getattr(results["batched"], f))
-                    for f in ("outcome", "score", "final_distance_cm", "moves", "final_q")
+                fused, ref = results["compiled"], results["batched"]
+                # The fused loop's stated tolerance (oscar_kit.rollout.batched): every outcome
+                # and move count, configurations to 1e-9 rad.
+                entry["compiled_equals_batched"] = bool(
+                    np.array_equal(fused.outcome, ref.outcome)
+                    and np.array_equal(fused.moves, ref.moves)
+                    and np.max(np.abs(fused.final_q - ref.final_q), initial=0.0) <= 1e-9
+                )
+                entry["compiled_max_q_difference_rad"] = float(
+                    np.max(np.abs(fused.final_q - ref.final_q), initial=0.0)
                 )
             if "mujoco" in med:
                 entry["batched_over_mujoco"] = med["batched"] / med["mujoco"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
@@ -25,6 +26,7 @@ from oscar_kit.task import (
     JointLimitRule,
     check_joint_limits,
 )
+from oscar_kit.world.layout import SensorLayout, get_layout
 
 FloatArray = npt.NDArray[np.float64]
 STAGES = ("primary", "secondary")
@@ -44,6 +46,9 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "collision_penalty": 0.0,
     "blocked_trials": 0,
     "select_on": "test",
+    "sensors": "paper",
+    "sensor_noise_cm": 0.0,
+    "sensor_dropout": 0.0,
 }
 
 
@@ -90,6 +95,13 @@ class EvolutionConfig:
             ``"test"`` (the paper: by the mean distance on the run's 50 test trials) or
             ``"validation"`` (by 50 trials on training targets drawn once per run, so the
             test set only reports; the test trials are still run and recorded).
+        sensors: The networks' sensor layout, a name in :data:`~oscar_kit.world.layout.LAYOUTS`
+            (``"paper"``: the paper's six hand sensors, 9 inputs; ``"arm"``: also two rings of
+            four on the forearm, 17 inputs, *beyond the paper*, its §6 next step). SANE's units
+            (``params.n_units``) follow it.
+        sensor_noise_cm: Gaussian noise on every reading [cm] (*beyond the paper*; 0: none).
+        sensor_dropout: Probability that a reading is missed and reads the range (*beyond the
+            paper*; 0: none).
     """
 
     stage: str = "primary"
@@ -112,6 +124,9 @@ class EvolutionConfig:
     collision_penalty: float = 0.0
     blocked_trials: int = 0
     select_on: SelectOn = "test"
+    sensors: str = "paper"
+    sensor_noise_cm: float = 0.0
+    sensor_dropout: float = 0.0
 
     def __post_init__(self) -> None:
         if self.stage not in STAGES:
@@ -142,6 +157,17 @@ class EvolutionConfig:
         if not (math.isfinite(penalty) and penalty >= 0.0):
             raise InvalidArgument(f"collision_penalty must be a number >= 0, got {penalty!r}")
         object.__setattr__(self, "collision_penalty", float(penalty))
+        layout = self.layout  # validates the layout name and the noise settings
+        if self.params.n_units != layout.n_inputs + 7:
+            if self.params.n_units != SANEParams().n_units:
+                raise InvalidArgument(
+                    f"params.n_units must be {layout.n_inputs + 7} for sensor layout "
+                    f"{layout.name!r} ({layout.n_inputs} inputs, 7 outputs), got "
+                    f"{self.params.n_units}"
+                )
+            object.__setattr__(
+                self, "params", dataclasses.replace(self.params, n_units=layout.n_inputs + 7)
+            )
         blocked = self.blocked_trials
         if isinstance(blocked, bool) or not isinstance(blocked, int) or blocked < 0:
             raise InvalidArgument(f"blocked_trials must be an integer >= 0, got {blocked!r}")
@@ -157,9 +183,24 @@ class EvolutionConfig:
         return PRIMARY_STEP_DEG if self.stage == "primary" else SECONDARY_STEP_DEG
 
     @property
+    def layout(self) -> SensorLayout:
+        """The networks' sensor layout: :attr:`sensors` with the run's noise settings (seeded
+        by the run's seed)."""
+        layout = get_layout(self.sensors)
+        if self.sensor_noise_cm or self.sensor_dropout:
+            layout = layout.replace(
+                noise_cm=float(self.sensor_noise_cm),
+                dropout=float(self.sensor_dropout),
+                seed=self.seed,
+            )
+        return layout
+
+    @property
     def rules(self) -> ReachRules:
         """The evolving stage's trial rules (recorded in every network it saves)."""
-        return ReachRules(self.mode, self.step_limit_deg, self.max_moves, self.joint_limits)
+        return ReachRules(
+            self.mode, self.step_limit_deg, self.max_moves, self.joint_limits, self.layout
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable settings."""

@@ -32,6 +32,8 @@ from oscar_kit.evolution.trials import (
     Outcomes,
     TrialRunner,
     TrialSet,
+    concat_outcomes,
+    draw_and_run,
     test_trials,
     training_trials,
     validation_trials,
@@ -47,7 +49,7 @@ from oscar_kit.files import (
 from oscar_kit.network import ControllerNetwork, decode_neurons
 from oscar_kit.robot import Oscar6
 from oscar_kit.rollout import BatchedBackend, RolloutBackend
-from oscar_kit.rollout.parallel import ProcessBackend, RayBackend
+from oscar_kit.rollout.parallel import ProcessBackend, RayBackend, SplitBackend
 from oscar_kit.sane import Generation, GenomeBatch, HierarchicalSANE, SANEState
 from oscar_kit.task import (
     OUTCOMES,
@@ -177,7 +179,7 @@ class EvolutionRun:
             batch.labels[index],
             batch.weights[index],
             cfg.stage,
-            {},
+            {"sensors": cfg.layout.to_dict(), "mode": cfg.mode, "max_moves": cfg.max_moves},
             cfg.input_scale,
             cfg.output_scale,
         )
@@ -186,12 +188,24 @@ class EvolutionRun:
         """Each network of the generation on its training trials (``trials_per_network``
         each; network ``i``'s trials are rows ``i * k .. i * k + k - 1``)."""
         cfg = self.config
-        trials = training_trials(self.robot, cfg, generation, self.runner)
         k = cfg.trials_per_network
-        w_in, w_out = decode_neurons(batch.labels, batch.weights)
+        w_in, w_out = decode_neurons(batch.labels, batch.weights, cfg.layout.n_inputs)
         w_in = w_in * cfg.input_scale if cfg.input_scale != 1.0 else w_in
         w_out = w_out * cfg.output_scale if cfg.output_scale != 1.0 else w_out
         w_in, w_out = (np.repeat(w_in, k, axis=0), np.repeat(w_out, k, axis=0))
+        if isinstance(self.backend, SplitBackend):
+            # Each worker draws its networks' trials itself (the same trials: each is drawn
+            # from its own stream) and runs them; the parent only breeds.
+            chunks = [
+                c for c in np.array_split(np.arange(len(batch)), self.backend.workers) if len(c)
+            ]
+            jobs = []
+            for c in chunks:
+                start, stop = int(c[0]), int(c[-1]) + 1
+                rows = slice(start * k, stop * k)
+                jobs.append((cfg, self.primary, generation, (start, stop), w_in[rows], w_out[rows]))
+            return concat_outcomes(self.backend.call(draw_and_run, jobs))
+        trials = training_trials(self.robot, cfg, generation, self.runner)
         return self.runner.run_matrices(w_in, w_out, trials, cfg.stage)
 
     def fitness(self, train: Outcomes) -> FloatArray:
@@ -258,6 +272,7 @@ class EvolutionRun:
             "mode": self.config.mode,
             "max_moves": self.config.max_moves,
             "joint_limits": self.config.joint_limits,
+            "sensors": self.config.layout.to_dict(),
             "input_scale": self.config.input_scale,
             "output_scale": self.config.output_scale,
             "seed": self.config.seed,

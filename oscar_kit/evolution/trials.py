@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -86,6 +87,14 @@ class TrialRunner:
         self._tasks: dict[tuple[int, float], ReachTask] = {}
         self.scenes = paper_scenes()
         self._world: World | None = None
+        self._valid: dict[tuple[int, bytes], bool] = {}
+
+    def valid_target(self, placement: int, target: FloatArray) -> bool:
+        """``task(placement, 5°).valid_target(target)``, remembered per placement and target."""
+        key = (placement, np.asarray(target, dtype=np.float64).tobytes())
+        if key not in self._valid:
+            self._valid[key] = self.task(placement, PRIMARY_STEP_DEG).valid_target(target)
+        return self._valid[key]
 
     def task(self, placement: int, step_limit_deg: float) -> ReachTask:
         """The (cached) task of a placement and step limit."""
@@ -172,7 +181,7 @@ def sample_trials(
             k = int(rng.integers(N_PAPER_PLACEMENTS))
             target = targets[int(rng.integers(len(targets)))]
             task = runner.task(k, PRIMARY_STEP_DEG)
-            if not task.valid_target(target):
+            if not runner.valid_target(k, target):
                 continue
             if not hard[i]:
                 break
@@ -206,30 +215,82 @@ def box_in_the_way(
 
 
 def training_trials(
-    robot: Oscar6, config: EvolutionConfig, generation: int, runner: TrialRunner
+    robot: Oscar6,
+    config: EvolutionConfig,
+    generation: int,
+    runner: TrialRunner,
+    networks: tuple[int, int] | None = None,
 ) -> TrialSet:
     """The generation's training trials, ``trials_per_network`` per blueprint.
 
     Network ``i``'s trial ``j`` is row ``i * trials_per_network + j``. Each trial is drawn from
     its own stream: ``(seed, generation, 2, i)`` for ``j = 0`` (the paper's single trial) and
     ``(seed, generation, 2, i, j)`` after it; with ``common_trials`` every network gets the
-    same trials, ``(seed, generation, 4, j)``.
+    same trials, ``(seed, generation, 4, j)``. ``networks = (start, stop)`` draws only the
+    trials of networks ``start .. stop - 1`` (the same trials, rows from 0): a worker draws its
+    share of a generation itself.
     """
     k = config.trials_per_network
+    start, stop = (0, config.params.n_blueprints) if networks is None else networks
     if config.common_trials:
         shared = [
             np.random.default_rng([config.seed, generation, _STREAM_COMMON, j]) for j in range(k)
         ]
         blocked = [j < config.blocked_trials for j in range(k)]
         one = sample_trials(robot, paper_targets().train, shared, runner, blocked)
-        rows = np.tile(np.arange(k), config.params.n_blueprints)
+        rows = np.tile(np.arange(k), stop - start)
         return TrialSet(one.placement[rows], one.start_q[rows], one.target[rows])
     rngs = [
         np.random.default_rng([config.seed, generation, _STREAM_TRAIN, i] + ([j] if j else []))
-        for i in range(config.params.n_blueprints)
+        for i in range(start, stop)
         for j in range(k)
     ]
     return sample_trials(robot, paper_targets().train, rngs, runner)
+
+
+#: A worker's trial runner for the run it last served: (key, runner).
+_WORKER_RUNNER: list[tuple[str, TrialRunner]] = []
+
+
+def draw_and_run(
+    backend: BatchedBackend,
+    config: EvolutionConfig,
+    primary: ControllerNetwork | None,
+    generation: int,
+    networks: tuple[int, int],
+    w_in: FloatArray,
+    w_out: FloatArray,
+) -> Outcomes:
+    """A worker's share of a generation: draw the training trials of ``networks`` (start,
+    stop) and run their networks (``w_in``/``w_out``, one row per trial) on them, with the
+    worker's back-end (:meth:`oscar_kit.rollout.parallel.SplitBackend.call`)."""
+    import json
+
+    key = json.dumps(config.to_dict(), sort_keys=True)
+    if primary is not None:
+        key += primary.labels.tobytes().hex() + primary.weights.tobytes().hex()
+    if not _WORKER_RUNNER or _WORKER_RUNNER[0][0] != key:
+        rules = config.rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
+        _WORKER_RUNNER[:] = [(key, TrialRunner(backend.robot, rules, primary, backend))]
+    runner = _WORKER_RUNNER[0][1]
+    trials = training_trials(backend.robot, config, generation, runner, networks)
+    return runner.run_matrices(w_in, w_out, trials, config.stage)
+
+
+def concat_outcomes(parts: Sequence[Outcomes]) -> Outcomes:
+    """Outcomes of consecutive sets of trials as one."""
+
+    def cat(name: str) -> npt.NDArray[Any]:
+        return np.concatenate([getattr(p, name) for p in parts])
+
+    return Outcomes(
+        cat("score"),
+        cat("final_distance_cm"),
+        cat("outcome"),
+        cat("moves"),
+        cat("final_q"),
+        cat("start_distance_cm"),
+    )
 
 
 def validation_trials(robot: Oscar6, seed: int, runner: TrialRunner, n: int = 50) -> TrialSet:

@@ -30,8 +30,9 @@ import numpy as np
 import numpy.typing as npt
 
 from oscar_kit.collision import Contact
-from oscar_kit.controller import camera_offsets_m, capped_offsets_cm
-from oscar_kit.errors import InvalidArgument, InvalidConfiguration
+from oscar_kit.controller import N_INPUTS, camera_offsets_m, capped_offsets_cm
+from oscar_kit.errors import ControllerError, InvalidArgument, InvalidConfiguration
+from oscar_kit.network import N_OUTPUTS
 from oscar_kit.reach.episode import Episode
 from oscar_kit.reach.results import BatchResult, trial_scores
 from oscar_kit.reach.rules import (
@@ -43,8 +44,17 @@ from oscar_kit.reach.rules import (
     ReachRules,
 )
 from oscar_kit.world.arrays import some
-from oscar_kit.world.compiled import KERNEL_CONFIRM, KERNEL_ILLEGAL
+from oscar_kit.world.compiled import (
+    KERNEL_ALLOWED,
+    KERNEL_CONFIRM,
+    KERNEL_ILLEGAL,
+    RUN_COLLISION,
+    RUN_ILLEGAL,
+    RUN_NONFINITE,
+    RUN_STOPPED,
+)
 from oscar_kit.world.contacts import BodyPoses, check_scene_index, concat_poses
+from oscar_kit.world.layout import PAPER_LAYOUT, add_noise, trial_noise_keys
 from oscar_kit.world.model import World
 from oscar_kit.world.motion import ALLOWED, apply_moves
 
@@ -98,6 +108,13 @@ def check_starts(
     ``trial`` numbers the rows in the messages (none for a single trial).
     """
     robot = world.robot
+    kernel = world.kernel(rules.mode)
+    if kernel is not None and len(q):
+        # The compiled check of a zero move: a start it allows (within the limits, above the
+        # floor, no box within the broad-phase margin) passes the exact check below too.
+        _, _, _, code, _ = kernel.move(q, np.zeros((len(q), len(robot.controlled))), scene, False)
+        if np.all(code == KERNEL_ALLOWED):
+            return
     mover = world.motion(rules.mode)
     legal = mover.within_limits(q)
 
@@ -176,8 +193,14 @@ class Lockstep:
         # The state of the trials still running, compacted as trials finish.
         self._idx = np.arange(n)
         self._q = q0.copy()
-        #: The compiled move (hand mode, where it applies), else ``None``: numpy.
-        self.kernel = world.kernel(rules.mode)
+        #: The sensors the controllers read.
+        self.layout = rules.sensors
+        self._noise_keys = (
+            trial_noise_keys(self.layout, q0, target, sc) if self.layout.noisy else []
+        )
+        #: The compiled move (hand mode with the paper's noise-free sensors, where it
+        #: applies), else ``None``: numpy.
+        self.kernel = world.kernel(rules.mode) if self.layout.is_paper else None
         self._hand, self._camera, self._poses = self._poses_of(self._q)
         self.start_hand = self._hand.copy()
         self._pairs = (
@@ -239,7 +262,7 @@ class Lockstep:
             offset_cm, sensors_cm = self.kernel.observe(hand, camera, target, self.scene[idx])
         else:
             offset_cm = capped_offsets_cm(camera_offsets_m(target - hand, camera))
-            sensors_cm = self.world.sensors.read_cm(hand, self.scene[idx])
+            sensors_cm = self._sensors_cm(idx, q, hand)
         return MoveInputs(
             trial=idx,
             moves=self.moves[idx],
@@ -250,6 +273,25 @@ class Lockstep:
             offset_cm=offset_cm,
             sensors_cm=sensors_cm,
         )
+
+    def _sensors_cm(self, idx: IntArray, q: FloatArray, hand: FloatArray) -> FloatArray:
+        """The layout's readings of rows ``idx`` (numpy path), with its noise if any: the
+        noise of a trial's observation after ``m`` moves is drawn from the stream
+        ``(layout seed, trial key, m)``, so reading it twice gives the same values."""
+        layout, scene = self.layout, self.scene[idx]
+        if layout.without_noise() == PAPER_LAYOUT:
+            clean = self.world.sensors.read_cm(hand, scene)
+        else:
+            poses = self.world.contacts("full_arm").body_poses(q)
+            clean = self.world.layout_sensors(layout).read_cm(
+                poses.rotation, poses.translation, poses.half_axis, scene
+            )
+        if not layout.noisy:
+            return clean
+        rngs = [
+            np.random.default_rng([*self._noise_keys[int(i)], int(self.moves[int(i)])]) for i in idx
+        ]
+        return add_noise(layout, clean, rngs)
 
     def step(self, stop: npt.ArrayLike, dq: npt.ArrayLike) -> None:
         """One move of every running trial: stop it, or step its controlled joints by ``dq``.
@@ -349,6 +391,11 @@ class Lockstep:
             raise InvalidArgument("restart: a slot's trial is still running")
         check_starts(self.world, self.rules, q0, sc, self.trial_ids[idx])
         self.start_q[idx], self.target[idx], self.scene[idx] = q0, t, sc
+        if self.layout.noisy:
+            for row, key in zip(
+                idx.tolist(), trial_noise_keys(self.layout, q0, t, sc), strict=True
+            ):
+                self._noise_keys[row] = key
         self.outcome[idx] = CODE_MAX_MOVES
         self.moves[idx] = 0
         self.final_q[idx] = q0
@@ -391,6 +438,63 @@ class Lockstep:
                         code[i] = CODE_COLLISION
                         break
         return q_to, hand, camera, code
+
+    def finish_with_networks(self, w_in: FloatArray, w_out: FloatArray) -> bool:
+        """Run every running trial to its end with network *i* on trial *i*, in one compiled
+        loop (:meth:`~oscar_kit.world.compiled.HandKernel.run_networks`).
+
+        Returns ``False`` (and changes nothing) where that loop does not apply: no compiled
+        move, a recorded batch, or networks that are not the 9-16-7 shape. The result equals
+        driving :meth:`step` with :func:`oscar_kit.network.forward` up to the rounding of the
+        forward pass (see :mod:`oscar_kit.rollout.batched`).
+
+        Raises:
+            ControllerError: A network's outputs are not finite.
+        """
+        kernel = self.kernel
+        n = len(self.start_q)
+        if kernel is None or self.record or self._camera is None:
+            return False
+        if w_in.ndim != 3 or w_in.shape[0] != n or w_in.shape[2] != N_INPUTS:
+            return False
+        if w_out.shape != (n, N_OUTPUTS, w_in.shape[1]):
+            return False
+        idx = self._idx
+        q = np.array(self._q, dtype=np.float64, order="C")
+        hand = np.array(self._hand, dtype=np.float64, order="C")
+        camera = np.array(self._camera, dtype=np.float64, order="C")
+        moves = self.moves[idx].copy()
+        scene = self.scene[idx]
+        status, outputs = kernel.run_networks(
+            q,
+            hand,
+            camera,
+            moves,
+            self.target[idx],
+            scene,
+            w_in[idx],
+            w_out[idx],
+            self.rules.step_limit_rad,
+            self.rules.max_moves,
+            self.rules.saturate,
+        )
+        bad = np.flatnonzero(status == RUN_NONFINITE)
+        if len(bad):  # the first to fail in the step loop: fewest moves, then lowest trial
+            first = int(bad[np.lexsort((idx[bad], moves[bad]))[0]])
+            raise ControllerError(
+                f"trial {int(self.trial_ids[idx[first]])}: network outputs must be finite, "
+                f"got {outputs[first].tolist()}",
+                outputs[first],
+            )
+        codes = np.full(len(idx), CODE_MAX_MOVES, dtype=np.int64)
+        codes[status == RUN_STOPPED] = CODE_STOPPED
+        codes[status == RUN_ILLEGAL] = CODE_ILLEGAL
+        codes[status == RUN_COLLISION] = CODE_COLLISION
+        self.outcome[idx] = codes
+        self.moves[idx] = moves
+        self.final_q[idx] = q
+        self._keep(np.arange(0))
+        return True
 
     def result(self) -> BatchResult:
         """The end of every trial (trials still running end as ``"max_moves"``)."""

@@ -1,18 +1,20 @@
 """The rules of a reach trial as one value (design §3, §5).
 
-A trial's rules are four settings: which parts of the arm may not touch anything (the collision
+A trial's rules are five settings: which parts of the arm may not touch anything (the collision
 ``mode``), the largest step of a controlled joint per move (the stage: 5° primary, 1°
-secondary), the number of moves, and what happens at a joint limit. :class:`ReachRules` holds
-them, validated, frozen and hashable, so that one value passes from a task to the back-ends,
-the evaluation, evolution, the env, the viewer and the files, and a network replays under the
-rules it was evolved with (:meth:`ReachRules.from_dict` reads them back from its metadata).
+secondary), the number of moves, what happens at a joint limit, and the sensors the controller
+reads (a :class:`~oscar_kit.world.layout.SensorLayout`; the paper's six hand sensors by
+default). :class:`ReachRules` holds them, validated, frozen and hashable, so that one value
+passes from a task to the back-ends, the evaluation, evolution, the env, the viewer and the
+files, and a network replays under the rules it was evolved with
+(:meth:`ReachRules.from_dict` reads them back from its metadata).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -20,6 +22,7 @@ import numpy as np
 from oscar_kit.collision import Mode, check_mode
 from oscar_kit.controller import PRIMARY_STEP_DEG, SECONDARY_STEP_DEG
 from oscar_kit.errors import InvalidArgument, check_choice
+from oscar_kit.world.layout import PAPER_LAYOUT, SensorLayout, get_layout
 
 Outcome = Literal["stopped", "illegal", "collision", "max_moves"]
 JointLimitRule = Literal["end", "saturate"]
@@ -59,6 +62,8 @@ class ReachRules:
         max_moves: Largest number of moves per trial.
         joint_limits: ``"saturate"`` (default: a joint that a move would take past its limit
             stops there and the trial goes on) or ``"end"`` (such a move is illegal).
+        sensors: The sensor layout the controller reads (a layout, its name in
+            :data:`~oscar_kit.world.layout.LAYOUTS`, or its dict): ``"paper"`` by default.
 
     Raises:
         InvalidArgument: A setting is not valid (the message says what is).
@@ -69,9 +74,11 @@ class ReachRules:
     step_limit_deg: float = PRIMARY_STEP_DEG
     max_moves: int = MAX_MOVES
     joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS
+    sensors: SensorLayout = PAPER_LAYOUT
 
     def __post_init__(self) -> None:
         check_mode(self.mode)
+        object.__setattr__(self, "sensors", get_layout(self.sensors))
         check_joint_limits(self.joint_limits)
         moves = self.max_moves
         if isinstance(moves, bool) or not isinstance(moves, int | np.integer) or moves < 1:
@@ -124,7 +131,13 @@ class ReachRules:
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict[str, Any]:
         """The rules as a JSON-ready dict (:meth:`from_dict` reads it back)."""
-        return asdict(self)
+        return {
+            "mode": self.mode,
+            "step_limit_deg": self.step_limit_deg,
+            "max_moves": self.max_moves,
+            "joint_limits": self.joint_limits,
+            "sensors": self.sensors.to_dict(),
+        }
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], **defaults: Any) -> ReachRules:
@@ -133,7 +146,7 @@ class ReachRules:
         Keys that are not settings are ignored; a setting missing from ``data`` comes from
         ``defaults``, else from the class defaults.
         """
-        known = {"mode", "step_limit_deg", "max_moves", "joint_limits"}
+        known = {"mode", "step_limit_deg", "max_moves", "joint_limits", "sensors"}
         unknown = set(defaults) - known
         if unknown:
             raise InvalidArgument(
@@ -202,6 +215,22 @@ def replay_rules(
     return as_rules(rules, mode, step_limit_deg, max_moves, joint_limits)
 
 
+def check_sensors(controller: object, rules: ReachRules) -> None:
+    """Raise :class:`InvalidArgument` if ``controller`` records a sensor layout (an evolved
+    network) other than the one ``rules`` give it: a network reads the inputs it was evolved
+    on, no others."""
+    recorded = getattr(controller, "rules", None)
+    if not isinstance(recorded, ReachRules):
+        return
+    mine, theirs = recorded.sensors.without_noise(), rules.sensors.without_noise()
+    if (mine.sites, mine.range_m) != (theirs.sites, theirs.range_m):
+        raise InvalidArgument(
+            f"the network reads sensor layout {mine.name!r} ({mine.n_inputs} inputs), not "
+            f"{theirs.name!r} ({theirs.n_inputs} inputs): run it under the layout it was "
+            f"evolved with (its rules)"
+        )
+
+
 __all__ = [
     "CODE_COLLISION",
     "CODE_ILLEGAL",
@@ -217,5 +246,6 @@ __all__ = [
     "ReachRules",
     "as_rules",
     "check_joint_limits",
+    "check_sensors",
     "replay_rules",
 ]

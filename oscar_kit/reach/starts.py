@@ -92,34 +92,26 @@ def draw_starts(
         draws = [rngs[i].uniform(low, high, size=(block, n_ctrl)) for i in pending]
         q[:, controlled] = np.concatenate(draws)
         hand = world.kinematics.hand_position(q)
-        maybe = maybe_in_reach_space(hand)
+        maybe = maybe_in_reach_space(hand).reshape(len(pending), block)
         where_of = np.repeat(scene[pending], block)
-        queues = [
-            [j for j in range(row * block, (row + 1) * block) if maybe[j]]
-            for row in range(len(pending))
-        ]
-        at = [0] * len(pending)
-        found: list[int | None] = [None] * len(pending)
-        live = [row for row in range(len(pending)) if queues[row]]
-        while live:
-            cand = np.array([queues[row][at[row]] for row in live], dtype=np.int64)
+        # Each generator's candidates that pass the screen, in draw order; the rounds try
+        # the next one of every generator still without a start.
+        queue = np.argsort(~maybe, axis=1, kind="stable")
+        count = maybe.sum(axis=1)
+        at = np.zeros(len(pending), dtype=np.int64)
+        found = np.full(len(pending), -1, dtype=np.int64)
+        live = np.flatnonzero(count > 0)
+        while len(live):
+            cand = live * block + queue[live, at[live]]
             ok = starts_ok(world, q[cand], hand[cand], where_of[cand])
-            nxt = []
-            for row, c, good in zip(live, cand.tolist(), ok.tolist(), strict=True):
-                if good:
-                    found[row] = c
-                else:
-                    at[row] += 1
-                    if at[row] < len(queues[row]):
-                        nxt.append(row)
-            live = nxt
-        left = []
-        for row, i in enumerate(pending):
-            chosen = found[row]
-            if chosen is None:
-                left.append(i)
-            else:
-                starts[i] = q[chosen]
+            found[live[ok]] = cand[ok]
+            failed = live[~ok]
+            at[failed] += 1
+            live = failed[at[failed] < count[failed]]
+        done = found >= 0
+        rows = np.asarray(pending, dtype=np.int64)
+        starts[rows[done]] = q[found[done]]
+        left = rows[~done].tolist()
         pending = left
         tries += block
     return starts

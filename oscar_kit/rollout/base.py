@@ -127,26 +127,34 @@ class TrialBatch:
 
 
 def check_networks(
-    w_in: npt.ArrayLike, w_out: npt.ArrayLike, n: int
+    w_in: npt.ArrayLike, w_out: npt.ArrayLike, n: int, n_inputs: int = N_INPUTS
 ) -> tuple[FloatArray, FloatArray]:
-    """Network weights as arrays of shape (n, 16, 9) and (n, 7, 16).
+    """Network weights as arrays of shape (n, 16, n_inputs) and (n, 7, 16).
 
-    A single network, (16, 9) and (7, 16), is repeated for every trial.
+    A single network, (16, n_inputs) and (7, 16), is repeated for every trial. ``n_inputs`` is
+    the rules' sensor layout's (``rules.sensors.n_inputs``: 9 for the paper's).
 
     Raises:
-        InvalidArgument: Wrong shapes or non-finite weights.
+        InvalidArgument: Wrong shapes (e.g. a network of another sensor layout) or non-finite
+            weights.
     """
     a = np.asarray(w_in, dtype=np.float64)
     b = np.asarray(w_out, dtype=np.float64)
-    if a.shape == (N_HIDDEN, N_INPUTS):
-        a = np.broadcast_to(a, (n, N_HIDDEN, N_INPUTS))
+    if a.shape == (N_HIDDEN, n_inputs):
+        a = np.broadcast_to(a, (n, N_HIDDEN, n_inputs))
     if b.shape == (N_OUTPUTS, N_HIDDEN):
         b = np.broadcast_to(b, (n, N_OUTPUTS, N_HIDDEN))
-    if a.shape != (n, N_HIDDEN, N_INPUTS) or b.shape != (n, N_OUTPUTS, N_HIDDEN):
+    if a.shape != (n, N_HIDDEN, n_inputs) or b.shape != (n, N_OUTPUTS, N_HIDDEN):
+        hint = ""
+        if a.ndim >= 2 and a.shape[-1] != n_inputs:
+            hint = (
+                f" (networks with {a.shape[-1]} inputs do not read this sensor layout's "
+                f"{n_inputs}: run them under the layout they were evolved with)"
+            )
         raise InvalidArgument(
-            f"w_in must have shape ({n}, {N_HIDDEN}, {N_INPUTS}) or ({N_HIDDEN}, {N_INPUTS}) "
+            f"w_in must have shape ({n}, {N_HIDDEN}, {n_inputs}) or ({N_HIDDEN}, {n_inputs}) "
             f"and w_out ({n}, {N_OUTPUTS}, {N_HIDDEN}) or ({N_OUTPUTS}, {N_HIDDEN}), one "
-            f"network per trial; got {a.shape} and {b.shape}"
+            f"network per trial; got {a.shape} and {b.shape}{hint}"
         )
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
         raise InvalidArgument("network weights must be finite")

@@ -40,17 +40,23 @@ IntArray = npt.NDArray[np.int64]
 DEFAULT_CHUNK = 1024
 
 
-def run_networks(trials: Lockstep, w_in: FloatArray, w_out: FloatArray) -> BatchResult:
+def run_networks(
+    trials: Lockstep, w_in: FloatArray, w_out: FloatArray, *, fused: bool = False
+) -> BatchResult:
     """Run every trial of ``trials`` to its end, trial *i* moved by network *i*.
 
     Args:
         trials: The trials, at their start.
         w_in: Input-to-hidden weights, (B, 16, 9).
         w_out: Hidden-to-output weights, (B, 7, 16).
+        fused: Run the whole trials in the compiled loop where it applies (the network's
+            forward pass compiled with the move; equal up to its rounding, see the module).
 
     Raises:
         ControllerError: A network's outputs are not finite.
     """
+    if fused and trials.finish_with_networks(w_in, w_out):
+        return trials.result()
     step_rad = trials.rules.step_limit_rad
     # The networks of the running trials, compacted as trials end (not at every end: a
     # compaction copies the weights, so it waits until a quarter of the rows are done).
@@ -90,6 +96,10 @@ class BatchedBackend(RolloutBackend):
         chunk_size: Largest number of trials in one lock-step batch.
         kernel: The move implementation (:class:`~oscar_kit.world.model.World`): ``"auto"``
             (compiled in hand mode where it applies), ``"numpy"`` or ``"compiled"``.
+        fused: Where the move is compiled, run each whole trial in one compiled loop with the
+            network's forward pass (the default; equal to the step loop up to the rounding of
+            the forward pass, see the module). ``False``: the step loop with numpy's forward
+            pass, equal to the serial back-end bit for bit.
     """
 
     name = "batched"
@@ -101,6 +111,7 @@ class BatchedBackend(RolloutBackend):
         *,
         chunk_size: int = DEFAULT_CHUNK,
         kernel: KernelChoice = "auto",
+        fused: bool = True,
     ) -> None:
         if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
             raise InvalidArgument(f"chunk_size must be a positive integer, got {chunk_size!r}")
@@ -109,6 +120,7 @@ class BatchedBackend(RolloutBackend):
         if not self.scenes:
             raise InvalidArgument("scenes must not be empty")
         self.chunk_size = chunk_size
+        self.fused = bool(fused)
         self.world = World(self.robot, self.scenes, kernel=kernel)
         self.kinematics = self.world.kinematics
         self.sensors = self.world.sensors
@@ -123,7 +135,7 @@ class BatchedBackend(RolloutBackend):
     ) -> BatchResult:
         """Run network *i* on trial *i*, all in lock-step (see base)."""
         n = len(trials)
-        wi, wo = check_networks(w_in, w_out, n)
+        wi, wo = check_networks(w_in, w_out, n, rules.sensors.n_inputs)
         scene = check_scene_index(trials.placement, len(self.scenes))
         q0 = self.kinematics.validate(trials.start_q)
         # Trials sorted by scene keep each scene's rows together (one box transform per scene
@@ -140,7 +152,7 @@ class BatchedBackend(RolloutBackend):
                 scene[rows],
                 trial_ids=rows.tolist(),
             )
-            parts.append(run_networks(chunk, wi[rows], wo[rows]))
+            parts.append(run_networks(chunk, wi[rows], wo[rows], fused=self.fused))
         if not parts:
             return empty_result(self.robot.nq)
         return BatchResult.concatenate(parts).take(np.argsort(order))

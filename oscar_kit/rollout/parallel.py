@@ -19,14 +19,15 @@ the loopback interface only, run it in a network namespace (``unshare -n``), as 
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import signal
 import sys
 from abc import abstractmethod
-from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
@@ -55,6 +56,9 @@ class WorkerSpec:
 
 
 _WORKER: BatchedBackend | None = None
+#: Smallest batch the process back-end splits (e.g. a generation's 100 test and validation
+#: trials of the paper's recipe run in the parent: sending them costs more than it saves).
+MIN_SPLIT_TRIALS = 256
 #: How often a lost Ray worker is restarted and its job retried.
 MAX_RETRIES = 3
 _PR_SET_PDEATHSIG = 1
@@ -87,45 +91,128 @@ def _init_worker(spec: WorkerSpec, parent_pid: int) -> None:
     _WORKER = spec.build()
 
 
-def _run_in_worker(args: tuple[Any, ...]) -> BatchResult:
-    w_in, w_out, trials, rules = args
+def _run_job(backend: BatchedBackend, w_in: Any, w_out: Any, trials: Any, rules: Any) -> Any:
+    return backend.run_rules(w_in, w_out, trials, rules)
+
+
+def _call_in_worker(call: tuple[Callable[..., Any], tuple[Any, ...]]) -> Any:
+    function, args = call
     if _WORKER is None:
         raise InvalidArgument("worker process was not initialised")
-    return _WORKER.run_rules(w_in, w_out, trials, rules)
+    return function(_WORKER, *args)
 
 
 def _chunks(n: int, parts: int) -> list[np.ndarray]:
     return [c for c in np.array_split(np.arange(n), parts) if len(c)]
 
 
-class _SplitBackend(RolloutBackend):
-    """Cuts a batch into one contiguous chunk per worker and concatenates the results."""
+class SplitBackend(RolloutBackend):
+    """Cuts a batch into one contiguous chunk per worker and concatenates the results.
+
+    :meth:`call` runs any module-level function on the workers, with the worker's own
+    :class:`BatchedBackend` as its first argument: an evolution run draws its trials there,
+    not only runs them.
+    """
 
     workers: int
 
     @abstractmethod
+    def call(self, function: Callable[..., Any], jobs: Sequence[tuple[Any, ...]]) -> list[Any]:
+        """``function(worker_backend, *job)`` for each job, spread over the workers; the
+        results in job order. ``function`` and the jobs must be picklable."""
+
     def _map(self, jobs: list[tuple[Any, ...]]) -> list[BatchResult]:
-        """Run the chunk jobs in order on the workers."""
+        return self.call(_run_job, jobs)
 
     def run_rules(
         self, w_in: npt.ArrayLike, w_out: npt.ArrayLike, trials: TrialBatch, rules: ReachRules
     ) -> BatchResult:
         """Network *i* on trial *i* (or one network on all), split over the workers."""
         n = len(trials)
-        wi, wo = check_networks(w_in, w_out, n)
+        wi, wo = check_networks(w_in, w_out, n, rules.sensors.n_inputs)
         jobs = [(wi[rows], wo[rows], trials.take(rows), rules) for rows in _chunks(n, self.workers)]
         if not jobs:  # an empty batch (e.g. no trial reached the secondary): one empty job
             jobs = [(wi, wo, trials, rules)]
         return BatchResult.concatenate(self._map(jobs))
 
 
-class ProcessBackend(_SplitBackend):
-    """Batched rollouts on ``workers`` local worker processes.
+def _serve(spec: WorkerSpec, parent_pid: int, conn: Connection) -> None:
+    """A worker process: build the back-end, say so, then run jobs until told to stop."""
+    _init_worker(spec, parent_pid)
+    conn.send(("ready", os.getpid()))
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):
+            return
+        if message is None:
+            return
+        try:
+            conn.send(("ok", _call_in_worker(message)))
+        except Exception as exc:  # the job's own error, re-raised in the parent
+            conn.send(("error", exc))
+
+
+class _Worker:
+    """One worker process and its end of the pipe."""
+
+    def __init__(self, context: Any, spec: WorkerSpec) -> None:
+        self.conn, child = context.Pipe(duplex=True)
+        self.process = context.Process(target=_serve, args=(spec, os.getpid(), child), daemon=True)
+        self.process.start()
+        child.close()
+        self.ready = False
+
+    def is_ready(self, timeout_s: float = 0.0) -> bool:
+        """Whether the process has started (waiting at most ``timeout_s`` for it)."""
+        if not self.ready and self.conn.poll(timeout_s):
+            self._receive()
+            self.ready = True
+        return self.ready
+
+    def _receive(self) -> Any:
+        try:
+            kind, value = self.conn.recv()
+        except (EOFError, OSError) as exc:
+            code = self.process.exitcode
+            raise WorkerLost(f"a worker process died (exit code {code})") from exc
+        if kind == "error":
+            raise value
+        return value
+
+    def send(self, function: Callable[..., Any], job: tuple[Any, ...]) -> None:
+        try:
+            self.conn.send((function, job))
+        except (BrokenPipeError, OSError) as exc:
+            raise WorkerLost(f"a worker process died (exit code {self.process.exitcode})") from exc
+
+    def result(self) -> Any:
+        return self._receive()
+
+    def stop(self) -> None:
+        with contextlib.suppress(OSError):
+            self.conn.send(None)
+        self.process.join(timeout=10)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join()
+        self.conn.close()
+
+
+class ProcessBackend(SplitBackend):
+    """Batched rollouts on ``workers`` local processes: this one and ``workers - 1`` others.
+
+    The calling process runs one chunk of every batch itself while the others run the rest,
+    so that ``workers`` processes compute and none waits idle. A job goes to a worker over its
+    own pipe, sent from the calling thread (no helper thread has to wait for the GIL that the
+    local chunk holds). Until a worker has started (importing the toolkit and loading the
+    compiled move takes a second or two), this process runs its chunks; the results are the
+    same whoever computes a chunk.
 
     Args:
         robot: The arm (its URDF path is sent to the workers).
         scenes: Scenes indexed by placement (the 12 paper scenes if omitted).
-        workers: Number of worker processes (>= 1).
+        workers: Number of processes that compute (>= 1; 1: this one only).
     """
 
     name = "processes"
@@ -138,23 +225,68 @@ class ProcessBackend(_SplitBackend):
         robot = Oscar6() if robot is None else robot
         self.workers = workers
         spec = WorkerSpec(str(robot.urdf_path), None if scenes is None else tuple(scenes))
+        self._local = BatchedBackend(robot, None if scenes is None else list(scenes))
         # "spawn": a forked child would inherit BLAS threads and python-fcl state.
         context = multiprocessing.get_context("spawn")
-        self._pool = ProcessPoolExecutor(
-            workers, mp_context=context, initializer=_init_worker, initargs=(spec, os.getpid())
-        )
+        self._workers = [_Worker(context, spec) for _ in range(workers - 1)]
 
-    def _map(self, jobs: list[tuple[Any, ...]]) -> list[BatchResult]:
-        from concurrent.futures.process import BrokenProcessPool
+    def run_rules(
+        self, w_in: npt.ArrayLike, w_out: npt.ArrayLike, trials: TrialBatch, rules: ReachRules
+    ) -> BatchResult:
+        """Network *i* on trial *i*, split over the processes; a batch of fewer than
+        :data:`MIN_SPLIT_TRIALS` trials runs here (sending it would cost more than it saves)."""
+        if len(trials) < MIN_SPLIT_TRIALS:
+            return self._local.run_rules(w_in, w_out, trials, rules)
+        return super().run_rules(w_in, w_out, trials, rules)
 
-        try:
-            return list(self._pool.map(_run_in_worker, jobs))
-        except BrokenProcessPool as exc:
-            raise WorkerLost(f"a worker process died ({exc})") from exc
+    def wait_until_started(self, timeout_s: float = 120.0) -> None:
+        """Block until every worker process has started (they start in the background and
+        are used as they come; benchmarks and tests wait).
+
+        Raises:
+            WorkerLost: A worker died while starting, or did not start in time.
+        """
+        for worker in self._workers:
+            if not worker.is_ready(timeout_s):
+                raise WorkerLost(f"a worker process did not start in {timeout_s} s")
+
+    def worker_pids(self) -> list[int]:
+        """The process ids of the other processes."""
+        return [int(w.process.pid or 0) for w in self._workers]
+
+    def call(self, function: Callable[..., Any], jobs: Sequence[tuple[Any, ...]]) -> list[Any]:
+        """See :meth:`SplitBackend.call` (one job of each round runs in this process)."""
+        out: list[Any] = [None] * len(jobs)
+        todo = list(range(len(jobs)))
+        while todo:
+            busy = []
+            for worker in self._workers:
+                if len(todo) > 1 and worker.is_ready():
+                    i = todo.pop(0)
+                    worker.send(function, jobs[i])
+                    busy.append((i, worker))
+            i = todo.pop(0)
+            failure: BaseException | None = None
+            try:
+                out[i] = function(self._local, *jobs[i])
+            except BaseException as exc:  # collect the workers' results first (see below)
+                failure = exc
+            # Every sent job is answered before anything is raised, so that no stale answer
+            # is left in a pipe for the next call.
+            for j, worker in busy:
+                try:
+                    out[j] = worker.result()
+                except BaseException as exc:
+                    failure = failure or exc
+            if failure is not None:
+                raise failure
+        return out
 
     def close(self) -> None:
         """Stop the worker processes."""
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        for worker in self._workers:
+            worker.stop()
+        self._workers = []
 
 
 def _import_ray() -> Any:
@@ -189,7 +321,7 @@ def start_ray(workers: int, address: str | None) -> tuple[Any, bool]:
     return ray, True
 
 
-class RayBackend(_SplitBackend):
+class RayBackend(SplitBackend):
     """Batched rollouts on Ray actors, one per worker.
 
     Args:
@@ -229,9 +361,11 @@ class RayBackend(_SplitBackend):
         """The process ids of the workers (for monitoring and fault tests)."""
         return [int(pid) for pid in self._ray.get([a.pid.remote() for a in self._actors])]
 
-    def _map(self, jobs: list[tuple[Any, ...]]) -> list[BatchResult]:
+    def call(self, function: Callable[..., Any], jobs: Sequence[tuple[Any, ...]]) -> list[Any]:
+        """See :meth:`SplitBackend.call`."""
         futures = [
-            self._actors[i % len(self._actors)].run.remote(job) for i, job in enumerate(jobs)
+            self._actors[i % len(self._actors)].call.remote(function, job)
+            for i, job in enumerate(jobs)
         ]
         try:
             return list(self._ray.get(futures))
@@ -261,9 +395,15 @@ class _RayWorker:
     def pid(self) -> int:
         return os.getpid()
 
-    def run(self, job: tuple[Any, ...]) -> BatchResult:
-        w_in, w_out, trials, rules = job
-        return self.backend.run_rules(w_in, w_out, trials, rules)
+    def call(self, function: Callable[..., Any], job: tuple[Any, ...]) -> Any:
+        return function(self.backend, *job)
 
 
-__all__ = ["ProcessBackend", "RayBackend", "WorkerSpec", "die_with_parent", "start_ray"]
+__all__ = [
+    "ProcessBackend",
+    "RayBackend",
+    "SplitBackend",
+    "WorkerSpec",
+    "die_with_parent",
+    "start_ray",
+]

@@ -123,7 +123,7 @@ def run_secondary(
     if primary_rules is None:
         primary_rules = rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
     n = len(trials)
-    wi, wo = check_networks(w_in, w_out, n)
+    wi, wo = check_networks(w_in, w_out, n, rules.sensors.n_inputs)
     first, starts, over = handoff(backend, primary, trials, primary_rules, handover=handover)
     rows = np.flatnonzero(over)
     part = backend.run_rules(wi[rows], wo[rows], starts.take(rows), rules)

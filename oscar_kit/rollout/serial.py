@@ -85,7 +85,7 @@ class SerialBackend(RolloutBackend):
     ) -> BatchResult:
         """Run network *i* on trial *i*, one :meth:`ReachTask.rollout` each (see base)."""
         n = len(trials)
-        wi, wo = check_networks(w_in, w_out, n)
+        wi, wo = check_networks(w_in, w_out, n, rules.sensors.n_inputs)
         placement = check_scene_index(trials.placement, len(self.scenes))
         outcome = np.zeros(n, dtype=np.int64)
         score = np.zeros(n)

@@ -135,23 +135,33 @@ class HierarchicalSANE:
         weights = state.neuron_weights.copy()
         slots = order[p.n_neurons - n_rep :]
         mates = choose_mates(n_top, rng)
-        children_of: dict[int, list[int]] = {}
-        made = 0
+        # Each breeder's cut and coin, drawn in the order one_point_crossover and the copy's
+        # coin draw them; the children are then assembled as arrays.
+        first = order[:n_top]
+        second = order[mates]
+        cuts = np.empty(n_top, dtype=np.int64)
+        coins = np.empty(n_top, dtype=np.int64)
         for rank in range(n_top):
-            a, b = int(order[rank]), int(order[mates[rank]])
-            genes_a = np.stack([state.neuron_labels[a], state.neuron_weights[a]], axis=1)
-            genes_b = np.stack([state.neuron_labels[b], state.neuron_weights[b]], axis=1)
-            crossed, _ = one_point_crossover(genes_a, genes_b, rng)
-            copied = genes_a if rng.integers(2) == 0 else genes_b
-            for child in (crossed, copied):
-                if made == n_rep:
-                    break
-                slot = int(slots[made])
-                labels[slot] = child[:, 0].astype(np.int64)
-                weights[slot] = child[:, 1]
-                children_of.setdefault(a, []).append(slot)
-                children_of.setdefault(b, []).append(slot)
-                made += 1
+            cuts[rank] = rng.integers(1, p.n_genes)
+            coins[rank] = rng.integers(2)
+        from_a = np.arange(p.n_genes)[None, :] < cuts[:, None]
+        old_l, old_w = state.neuron_labels, state.neuron_weights
+        crossed_l = np.where(from_a, old_l[first], old_l[second])
+        crossed_w = np.where(from_a, old_w[first], old_w[second])
+        copy_a = (coins == 0)[:, None]
+        copied_l = np.where(copy_a, old_l[first], old_l[second])
+        copied_w = np.where(copy_a, old_w[first], old_w[second])
+        # Children in the order crossed, copied per breeder, into the worst slots.
+        child_l = np.stack([crossed_l, copied_l], axis=1).reshape(-1, p.n_genes)[:n_rep]
+        child_w = np.stack([crossed_w, copied_w], axis=1).reshape(-1, p.n_genes)[:n_rep]
+        made = len(child_l)
+        labels[slots[:made]] = child_l
+        weights[slots[:made]] = child_w
+        children_of: dict[int, list[int]] = {}
+        for c in range(made):
+            slot = int(slots[c])
+            children_of.setdefault(int(first[c // 2]), []).append(slot)
+            children_of.setdefault(int(second[c // 2]), []).append(slot)
         # The paper's SANE mutates every neuron below the breeders in place; "offspring"
         # mutates only the children just made, so kept networks stay intact.
         below = order[n_top:] if p.neuron_mutation == "below_top" else np.sort(slots[:made])
@@ -175,6 +185,8 @@ class HierarchicalSANE:
         blueprints = parents.copy()
         rows = order[p.n_blueprints - n_rep :]
         mates = choose_mates(n_top, rng)
+        bred = np.zeros(p.n_neurons, dtype=bool)
+        bred[list(children_of)] = True
         made = 0
         for rank in range(n_top):
             a, b = parents[order[rank]], parents[order[mates[rank]]]
@@ -184,9 +196,10 @@ class HierarchicalSANE:
                 if made == n_rep:
                     break
                 child = child.copy()
-                for j, neuron in enumerate(child):
-                    kids = children_of.get(int(neuron))
-                    if kids is not None and rng.random() < p.redirect_rate:
+                # Only pointers to a neuron that bred draw (in pointer order).
+                for j in np.flatnonzero(bred[child]).tolist():
+                    kids = children_of[int(child[j])]
+                    if rng.random() < p.redirect_rate:
                         child[j] = kids[int(rng.integers(len(kids)))]
                 child[int(rng.integers(p.n_hidden))] = rng.integers(p.n_neurons)
                 blueprints[rows[made]] = child

@@ -34,15 +34,20 @@ def neuron_fitness(
     network once. A failed (NaN) network counts as -inf.
     """
     n_networks = len(blueprints)
-    member = np.zeros((n_networks, n_neurons), dtype=bool)
-    member[np.arange(n_networks)[:, None], blueprints] = True
-    scores = np.where(np.isnan(network_fitness), -np.inf, network_fitness)
-    # Each neuron's column, best first; non-members are -inf and are never counted.
-    ordered = -np.sort(-np.where(member, scores[:, None], -np.inf), axis=0)
+    # The distinct (network, neuron) memberships, grouped by neuron, best network first.
+    pairs = np.unique(np.arange(n_networks)[:, None] * n_neurons + blueprints)
+    network, neuron = pairs // n_neurons, pairs % n_neurons
+    scores = np.where(np.isnan(network_fitness), -np.inf, network_fitness)[network]
+    order = np.lexsort((-scores, neuron))
+    neuron, scores = neuron[order], scores[order]
+    rank = np.arange(len(neuron)) - np.searchsorted(neuron, neuron, side="left")
     k = min(top_k, n_networks)
-    counts = np.minimum(member.sum(axis=0), k)
-    taken = np.arange(k)[:, None] < counts[None, :]
-    total = np.where(taken, ordered[:k], 0.0).sum(axis=0)
+    counts = np.minimum(np.bincount(neuron, minlength=n_neurons), k)
+    # Sum each neuron's best k in order, best first (as a column sum would).
+    total = np.zeros(n_neurons)
+    for r in range(k):
+        at = rank == r
+        total[neuron[at]] += scores[at]
     finite = network_fitness[np.isfinite(network_fitness)]
     unused = min(0.0, float(finite.min())) if finite.size else 0.0
     return np.where(counts > 0, total / np.maximum(counts, 1), unused)

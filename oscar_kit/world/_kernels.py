@@ -15,7 +15,16 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-from oscar_kit.world.compiled import KERNEL_ALLOWED, KERNEL_CONFIRM, KERNEL_ILLEGAL
+from oscar_kit.world.compiled import (
+    KERNEL_ALLOWED,
+    KERNEL_CONFIRM,
+    KERNEL_ILLEGAL,
+    RUN_COLLISION,
+    RUN_ILLEGAL,
+    RUN_MAX_MOVES,
+    RUN_NONFINITE,
+    RUN_STOPPED,
+)
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -38,7 +47,7 @@ def _fma_typer(typingctx: Any, a: Any, b: Any, c: Any) -> Any:
 _fma: Any = intrinsic(_fma_typer)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _fk_row(
     q: FloatArray,
     parents: IntArray,
@@ -109,7 +118,34 @@ def _fk_row(
                     rot[jid, a, j] = cj * c - ci * s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _hand_pose_row(
+    q: FloatArray,
+    parents: IntArray,
+    axes: IntArray,
+    trans: FloatArray,
+    upto: int,
+    joint: int,
+    offset: FloatArray,
+    rot: FloatArray,
+    pos: FloatArray,
+    hand: FloatArray,
+    camera: FloatArray,
+) -> None:
+    """The hand-sphere centre (3,) and camera frame (3, 3) of one configuration (scratch
+    ``rot``, ``pos``): ``BatchContacts.body_poses`` of the hand body (joint pose plus one
+    offset, summed ``(r0 v0 + r1 v1) + r2 v2``) and the camera rotation (the same joint's)."""
+    _fk_row(q, parents, axes, trans, upto, rot, pos)
+    for a in range(3):
+        hand[a] = pos[joint, a] + (
+            (rot[joint, a, 0] * offset[0] + rot[joint, a, 1] * offset[1])
+            + rot[joint, a, 2] * offset[2]
+        )
+        for b in range(3):
+            camera[a, b] = rot[joint, a, b]
+
+
+@njit(cache=True, error_model="numpy")
 def _hand_poses(
     q: FloatArray,
     parents: IntArray,
@@ -121,24 +157,88 @@ def _hand_poses(
     hand: FloatArray,
     camera: FloatArray,
 ) -> None:
-    """Hand-sphere centres (n, 3) and camera frames (n, 3, 3) of configurations (n, nq):
-    ``BatchContacts.body_poses`` of the hand body (joint pose plus one offset, summed
-    ``(r0 v0 + r1 v1) + r2 v2``) and the camera rotation (the same joint's)."""
+    """Hand-sphere centres (n, 3) and camera frames (n, 3, 3) of configurations (n, nq)."""
     nj = parents.shape[0]
     rot = np.empty((nj + 1, 3, 3))
     pos = np.empty((nj + 1, 3))
     for r in range(q.shape[0]):
-        _fk_row(q[r], parents, axes, trans, upto, rot, pos)
-        for a in range(3):
-            hand[r, a] = pos[joint, a] + (
-                (rot[joint, a, 0] * offset[0] + rot[joint, a, 1] * offset[1])
-                + rot[joint, a, 2] * offset[2]
-            )
-            for b in range(3):
-                camera[r, a, b] = rot[joint, a, b]
+        _hand_pose_row(
+            q[r], parents, axes, trans, upto, joint, offset, rot, pos, hand[r], camera[r]
+        )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _observe_row(
+    hand: FloatArray,
+    camera: FloatArray,
+    target: FloatArray,
+    s: int,
+    offsets: FloatArray,
+    dirs_z: FloatArray,
+    floor: BoolArray,
+    center: FloatArray,
+    brot: FloatArray,
+    half: FloatArray,
+    parallel: BoolArray,
+    safe_d: FloatArray,
+    range_cm: float,
+    cap_cm: float,
+    offset_cm: FloatArray,
+    sensors_cm: FloatArray,
+) -> None:
+    """One arm's capped camera-frame target offset [cm] (3,) and six sensors [cm] (6,)."""
+    nbox = center.shape[1]
+    # camera_offsets_m: numpy's matmul of (1, 3) by a column-major 3x3.
+    d0 = target[0] - hand[0]
+    d1 = target[1] - hand[1]
+    d2 = target[2] - hand[2]
+    for k in range(3):
+        m = _fma(d2, camera[2, k], _fma(d0, camera[0, k], d1 * camera[1, k]))
+        v = m * 100.0
+        offset_cm[k] = min(max(v, -cap_cm), cap_cm)
+    for d in range(6):
+        o0 = hand[0] + offsets[d, 0]
+        o1 = hand[1] + offsets[d, 1]
+        o2 = hand[2] + offsets[d, 2]
+        best = np.inf
+        if floor[s]:
+            dz = dirs_z[d]
+            if o2 <= 0.0:
+                plane = 0.0
+            elif dz < 0.0:
+                plane = o2 / -dz
+            else:
+                plane = np.inf
+            best = min(best, plane)
+        for j in range(nbox):
+            x0 = o0 - center[s, j, 0]
+            x1 = o1 - center[s, j, 1]
+            x2 = o2 - center[s, j, 2]
+            t_near = -np.inf
+            t_far = np.inf
+            outside = False
+            for c in range(3):
+                lo = _fma(x2, brot[s, j, 2, c], _fma(x1, brot[s, j, 1, c], x0 * brot[s, j, 0, c]))
+                h = half[s, j, c]
+                if parallel[s, j, d, c]:
+                    t_lo = -np.inf
+                    t_hi = np.inf
+                    if abs(lo) > h:
+                        outside = True
+                else:
+                    sd = safe_d[s, j, d, c]
+                    t1 = (-h - lo) / sd
+                    t2 = (h - lo) / sd
+                    t_lo = min(t1, t2)
+                    t_hi = max(t1, t2)
+                t_near = max(t_near, t_lo) if c > 0 else t_lo
+                t_far = min(t_far, t_hi) if c > 0 else t_hi
+            if t_near <= t_far and t_far >= 0.0 and not outside:
+                best = min(best, max(t_near, 0.0))
+        sensors_cm[d] = min(best * 100.0, range_cm)
+
+
+@njit(cache=True, error_model="numpy")
 def _observe(
     hand: FloatArray,
     camera: FloatArray,
@@ -158,62 +258,93 @@ def _observe(
     sensors_cm: FloatArray,
 ) -> None:
     """The capped camera-frame target offset [cm] and the six sensors [cm] of each row."""
-    nbox = center.shape[1]
     for r in range(hand.shape[0]):
-        # camera_offsets_m: numpy's matmul of (1, 3) by a column-major 3x3.
-        d0 = target[r, 0] - hand[r, 0]
-        d1 = target[r, 1] - hand[r, 1]
-        d2 = target[r, 2] - hand[r, 2]
-        for k in range(3):
-            m = _fma(d2, camera[r, 2, k], _fma(d0, camera[r, 0, k], d1 * camera[r, 1, k]))
-            v = m * 100.0
-            offset_cm[r, k] = min(max(v, -cap_cm), cap_cm)
-        s = scene[r]
-        for d in range(6):
-            o0 = hand[r, 0] + offsets[d, 0]
-            o1 = hand[r, 1] + offsets[d, 1]
-            o2 = hand[r, 2] + offsets[d, 2]
-            best = np.inf
-            if floor[s]:
-                dz = dirs_z[d]
-                if o2 <= 0.0:
-                    plane = 0.0
-                elif dz < 0.0:
-                    plane = o2 / -dz
-                else:
-                    plane = np.inf
-                best = min(best, plane)
-            for j in range(nbox):
-                x0 = o0 - center[s, j, 0]
-                x1 = o1 - center[s, j, 1]
-                x2 = o2 - center[s, j, 2]
-                t_near = -np.inf
-                t_far = np.inf
-                outside = False
-                for c in range(3):
-                    lo = _fma(
-                        x2, brot[s, j, 2, c], _fma(x1, brot[s, j, 1, c], x0 * brot[s, j, 0, c])
-                    )
-                    h = half[s, j, c]
-                    if parallel[s, j, d, c]:
-                        t_lo = -np.inf
-                        t_hi = np.inf
-                        if abs(lo) > h:
-                            outside = True
-                    else:
-                        sd = safe_d[s, j, d, c]
-                        t1 = (-h - lo) / sd
-                        t2 = (h - lo) / sd
-                        t_lo = min(t1, t2)
-                        t_hi = max(t1, t2)
-                    t_near = max(t_near, t_lo) if c > 0 else t_lo
-                    t_far = min(t_far, t_hi) if c > 0 else t_hi
-                if t_near <= t_far and t_far >= 0.0 and not outside:
-                    best = min(best, max(t_near, 0.0))
-            sensors_cm[r, d] = min(best * 100.0, range_cm)
+        _observe_row(
+            hand[r],
+            camera[r],
+            target[r],
+            scene[r],
+            offsets,
+            dirs_z,
+            floor,
+            center,
+            brot,
+            half,
+            parallel,
+            safe_d,
+            range_cm,
+            cap_cm,
+            offset_cm[r],
+            sensors_cm[r],
+        )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _apply_row(
+    q_from: FloatArray,
+    dq: FloatArray,
+    ctrl: IntArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    saturate: bool,
+    q_to: FloatArray,
+) -> None:
+    """``apply_moves`` for one configuration."""
+    for a in range(q_from.shape[0]):
+        q_to[a] = q_from[a]
+    for k in range(ctrl.shape[0]):
+        jnt = ctrl[k]
+        v = q_to[jnt] + dq[k]
+        if saturate:
+            v = min(max(v, lower[jnt]), upper[jnt])
+        q_to[jnt] = v
+
+
+@njit(cache=True, error_model="numpy")
+def _check_row(
+    q_to: FloatArray,
+    hand: FloatArray,
+    s: int,
+    lower: FloatArray,
+    upper: FloatArray,
+    floor: BoolArray,
+    radius: float,
+    center: FloatArray,
+    brot: FloatArray,
+    half: FloatArray,
+    margin: float,
+    flags: BoolArray,
+) -> int:
+    """The kernel code of one end configuration (hand mode); ``flags`` marks the boxes for
+    python-fcl."""
+    nbox = center.shape[1]
+    for j in range(nbox):
+        flags[j] = False
+    for a in range(q_to.shape[0]):
+        if not (q_to[a] >= lower[a] and q_to[a] <= upper[a]):
+            return KERNEL_ILLEGAL
+    if floor[s] and hand[2] - radius < 0.0:
+        return KERNEL_ILLEGAL
+    code = KERNEL_ALLOWED
+    for j in range(nbox):
+        # Sphere against the oriented box: distance of the centre from the box.
+        x0 = hand[0] - center[s, j, 0]
+        x1 = hand[1] - center[s, j, 1]
+        x2 = hand[2] - center[s, j, 2]
+        dist2 = 0.0
+        for c in range(3):
+            lo = x0 * brot[s, j, 0, c] + x1 * brot[s, j, 1, c] + x2 * brot[s, j, 2, c]
+            e = abs(lo) - half[s, j, c]
+            if e > 0.0:
+                dist2 += e * e
+        reach = radius + margin
+        if dist2 <= reach * reach:
+            flags[j] = True
+            code = KERNEL_CONFIRM
+    return code
+
+
+@njit(cache=True, error_model="numpy")
 def _move(
     q_from: FloatArray,
     dq: FloatArray,
@@ -241,51 +372,223 @@ def _move(
     flags: BoolArray,
 ) -> None:
     """Apply each move, pose the arm there and check it (hand mode, end configuration)."""
-    n, nq = q_from.shape
-    nbox = center.shape[1]
-    for r in range(n):
-        for a in range(nq):
-            q_to[r, a] = q_from[r, a]
-        for k in range(ctrl.shape[0]):
-            jnt = ctrl[k]
-            v = q_to[r, jnt] + dq[r, k]
-            if saturate:
-                v = min(max(v, lower[jnt]), upper[jnt])
-            q_to[r, jnt] = v
-    _hand_poses(q_to, parents, axes, trans, upto, joint, offset, hand, camera)
-    for r in range(n):
-        for j in range(nbox):
-            flags[r, j] = False
-        legal = True
-        for a in range(nq):
-            if not (q_to[r, a] >= lower[a] and q_to[r, a] <= upper[a]):
-                legal = False
-        if not legal:
-            code[r] = KERNEL_ILLEGAL
-            continue
-        s = scene[r]
-        if floor[s] and hand[r, 2] - radius < 0.0:
-            code[r] = KERNEL_ILLEGAL
-            continue
-        code[r] = KERNEL_ALLOWED
-        for j in range(nbox):
-            # Sphere against the oriented box: distance of the centre from the box.
-            x0 = hand[r, 0] - center[s, j, 0]
-            x1 = hand[r, 1] - center[s, j, 1]
-            x2 = hand[r, 2] - center[s, j, 2]
-            dist2 = 0.0
-            for c in range(3):
-                lo = x0 * brot[s, j, 0, c] + x1 * brot[s, j, 1, c] + x2 * brot[s, j, 2, c]
-                e = abs(lo) - half[s, j, c]
-                if e > 0.0:
-                    dist2 += e * e
-            reach = radius + margin
-            if dist2 <= reach * reach:
-                flags[r, j] = True
-                code[r] = KERNEL_CONFIRM
+    nj = parents.shape[0]
+    rot = np.empty((nj + 1, 3, 3))
+    pos = np.empty((nj + 1, 3))
+    for r in range(q_from.shape[0]):
+        _apply_row(q_from[r], dq[r], ctrl, lower, upper, saturate, q_to[r])
+        _hand_pose_row(
+            q_to[r], parents, axes, trans, upto, joint, offset, rot, pos, hand[r], camera[r]
+        )
+        code[r] = _check_row(
+            q_to[r],
+            hand[r],
+            scene[r],
+            lower,
+            upper,
+            floor,
+            radius,
+            center,
+            brot,
+            half,
+            margin,
+            flags[r],
+        )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _sphere_hits_boxes(
+    hand: FloatArray,
+    s: int,
+    radius: float,
+    center: FloatArray,
+    brot: FloatArray,
+    half: FloatArray,
+    flags: BoolArray,
+) -> bool:
+    """Whether the hand sphere touches one of the flagged boxes: the closed-form test (the
+    centre's squared distance from the box at most the radius squared), as python-fcl's
+    sphere-box test decides it."""
+    for j in range(center.shape[1]):
+        if not flags[j]:
+            continue
+        x0 = hand[0] - center[s, j, 0]
+        x1 = hand[1] - center[s, j, 1]
+        x2 = hand[2] - center[s, j, 2]
+        dist2 = 0.0
+        for c in range(3):
+            lo = x0 * brot[s, j, 0, c] + x1 * brot[s, j, 1, c] + x2 * brot[s, j, 2, c]
+            e = abs(lo) - half[s, j, c]
+            if e > 0.0:
+                dist2 += e * e
+        if dist2 <= radius * radius:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def _sigmoid(x: float) -> float:
+    """:func:`oscar_kit.network.sigmoid`, ``0.5 (1 + tanh(x / 2))``, with the ``tanh`` taken
+    as ``1 - 2 / (exp(x) + 1)`` (a third of the cost of the C library's ``tanh``). Equal to it
+    to a few units in the last place, and like it exactly 0 or 1 where ``tanh`` rounds to
+    ±1: a saturated hidden unit contributes exactly nothing or its whole weight, as in numpy
+    (the plain ``1 / (1 + exp(-x))`` would leave ~1e-18 there, enough to turn an override
+    sum of exactly zero positive)."""
+    t = 1.0 - 2.0 / (math.exp(x) + 1.0)
+    return 0.5 * (1.0 + t)
+
+
+@njit(cache=True, error_model="numpy")
+def _run_networks(
+    q: FloatArray,
+    hand: FloatArray,
+    camera: FloatArray,
+    moves: IntArray,
+    status: IntArray,
+    q_next: FloatArray,
+    hand_next: FloatArray,
+    camera_next: FloatArray,
+    flags: BoolArray,
+    outputs: FloatArray,
+    target: FloatArray,
+    scene: IntArray,
+    w_in: FloatArray,
+    w_out: FloatArray,
+    step_rad: float,
+    max_moves: int,
+    ctrl: IntArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    saturate: bool,
+    parents: IntArray,
+    axes: IntArray,
+    trans: FloatArray,
+    upto: int,
+    joint: int,
+    offset: FloatArray,
+    floor: BoolArray,
+    radius: float,
+    center: FloatArray,
+    brot: FloatArray,
+    half: FloatArray,
+    margin: float,
+    s_offsets: FloatArray,
+    dirs_z: FloatArray,
+    s_floor: BoolArray,
+    s_center: FloatArray,
+    s_rot: FloatArray,
+    s_half: FloatArray,
+    parallel: BoolArray,
+    safe_d: FloatArray,
+    range_cm: float,
+    cap_cm: float,
+) -> None:
+    """Run trials ``todo`` to their ends with their networks; ``status`` gets each end.
+
+    Per trial and move: observe, the network's forward pass (inputs summed in order), the
+    action rule of ``decode_actions``, the move and its check, with the sphere-box contact
+    decided in closed form.
+    """
+    nj = parents.shape[0]
+    rot = np.empty((nj + 1, 3, 3))
+    pos = np.empty((nj + 1, 3))
+    n_in = w_in.shape[2]
+    n_hid = w_in.shape[1]
+    n_out = w_out.shape[1]
+    nc = ctrl.shape[0]
+    x = np.empty(n_in)
+    hid = np.empty(n_hid)
+    dq = np.empty(nc)
+    x_offset = x[0:3]
+    x_sensors = x[3:9]
+    for t in range(q.shape[0]):
+        if moves[t] >= max_moves:
+            status[t] = RUN_MAX_MOVES
+            continue
+        # Views of the trial's rows, made once per trial.
+        out = outputs[t]
+        q_t, q_n = q[t], q_next[t]
+        hand_t, hand_n = hand[t], hand_next[t]
+        camera_t, camera_n = camera[t], camera_next[t]
+        target_t, flags_t, s = target[t], flags[t], scene[t]
+        w1, w2 = w_in[t], w_out[t]
+        while True:
+            _observe_row(
+                hand_t,
+                camera_t,
+                target_t,
+                s,
+                s_offsets,
+                dirs_z,
+                s_floor,
+                s_center,
+                s_rot,
+                s_half,
+                parallel,
+                safe_d,
+                range_cm,
+                cap_cm,
+                x_offset,
+                x_sensors,
+            )
+            # Each unit sums its inputs in order; the units' sums are independent, so the
+            # loops run across units (they pipeline) with the order within a unit kept.
+            for h in range(n_hid):
+                hid[h] = w1[h, 0] * x[0]
+            for i in range(1, n_in):
+                for h in range(n_hid):
+                    hid[h] = hid[h] + w1[h, i] * x[i]
+            for h in range(n_hid):
+                hid[h] = _sigmoid(hid[h])
+            for o in range(n_out):
+                out[o] = w2[o, 0] * hid[0]
+            for h in range(1, n_hid):
+                for o in range(n_out):
+                    out[o] = out[o] + w2[o, h] * hid[h]
+            for k in range(nc):
+                out[2 * k + 1] = _sigmoid(out[2 * k + 1])
+            finite = True
+            for o in range(n_out):
+                if not math.isfinite(out[o]):
+                    finite = False
+            if not finite:
+                status[t] = RUN_NONFINITE
+                break
+            if out[n_out - 1] > 0.0:
+                status[t] = RUN_STOPPED
+                break
+            for k in range(nc):
+                d = out[2 * k]
+                sign = 1.0 if d > 0.0 else (-1.0 if d < 0.0 else 0.0)
+                dq[k] = sign * min(max(out[2 * k + 1], 0.0), 1.0) * step_rad
+            _apply_row(q_t, dq, ctrl, lower, upper, saturate, q_n)
+            _hand_pose_row(
+                q_n, parents, axes, trans, upto, joint, offset, rot, pos, hand_n, camera_n
+            )
+            code = _check_row(
+                q_n, hand_n, s, lower, upper, floor, radius, center, brot, half, margin, flags_t
+            )
+            if code == KERNEL_ILLEGAL:
+                status[t] = RUN_ILLEGAL
+                break
+            if code == KERNEL_CONFIRM and _sphere_hits_boxes(
+                hand_n, s, radius, center, brot, half, flags_t
+            ):
+                status[t] = RUN_COLLISION
+                break
+            for a in range(q_t.shape[0]):
+                q_t[a] = q_n[a]
+            for a in range(3):
+                hand_t[a] = hand_n[a]
+                for b in range(3):
+                    camera_t[a, b] = camera_n[a, b]
+            moves[t] += 1
+            if moves[t] >= max_moves:
+                status[t] = RUN_MAX_MOVES
+                break
+
+
+@njit(cache=True, error_model="numpy")
 def _row_norms(d: FloatArray, out: FloatArray) -> None:
     """``np.linalg.norm`` of each 3-vector row (its dot product, then the root)."""
     for r in range(d.shape[0]):

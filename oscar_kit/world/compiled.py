@@ -42,6 +42,13 @@ KERNEL_ILLEGAL = 1
 #: The hand comes within the broad-phase margin of a box: python-fcl decides.
 KERNEL_CONFIRM = -2
 
+#: How a trial of :meth:`HandKernel.run_networks`'s compiled loop ended.
+RUN_STOPPED = 1
+RUN_ILLEGAL = 2
+RUN_MAX_MOVES = 3
+RUN_COLLISION = 4
+RUN_NONFINITE = 5
+
 #: Whether numba is installed. It is imported, and the kernels compiled or loaded from numba's
 #: on-disk cache (:mod:`oscar_kit.world._kernels`), only when a compiled move is first used.
 HAVE_NUMBA = importlib.util.find_spec("numba") is not None
@@ -188,6 +195,89 @@ class HandKernel:
         )
         return q_to, hand, camera, code, flags
 
+    def run_networks(
+        self,
+        q: FloatArray,
+        hand: FloatArray,
+        camera: FloatArray,
+        moves: IntArray,
+        target: FloatArray,
+        scene: IntArray,
+        w_in: FloatArray,
+        w_out: FloatArray,
+        step_rad: float,
+        max_moves: int,
+        saturate: bool,
+    ) -> tuple[IntArray, FloatArray]:
+        """Run every trial to its end, trial *i* moved by network *i* (the fused loop).
+
+        ``q``, ``hand``, ``camera`` and ``moves`` are the trials' state now, updated in place
+        (C-contiguous float64 / int64). Returns each trial's ``RUN_*`` end state and its last
+        network outputs (n, 7).
+
+        Two things differ from the step loop's arithmetic, both within rounding:
+
+        * the forward pass sums each unit's inputs in order and takes the logistic as
+          ``1 / (1 + exp(-x))`` with the C library's ``exp``, so its outputs equal
+          :func:`oscar_kit.network.forward`'s (an ``einsum`` and numpy's SIMD ``tanh``) to a
+          few units in the last place, not bit for bit;
+        * the sphere-box contact is decided in closed form, as python-fcl's sphere-box test
+          decides it, instead of by python-fcl.
+
+        Kinematics, the sensors, the move rule and the floor are the bit-exact functions of
+        :meth:`move` and :meth:`observe`.
+        """
+        from oscar_kit.controller import TARGET_CAP_CM
+
+        n = len(q)
+        status = np.zeros(n, dtype=np.int64)
+        outputs = np.zeros((n, w_out.shape[1]))
+        _k()._run_networks(
+            q,
+            hand,
+            camera,
+            moves,
+            status,
+            np.empty_like(q),
+            np.empty_like(hand),
+            np.empty_like(camera),
+            np.zeros((n, self.center.shape[1]), dtype=np.bool_),
+            outputs,
+            np.ascontiguousarray(target, dtype=np.float64),
+            np.ascontiguousarray(scene, dtype=np.int64),
+            np.ascontiguousarray(w_in, dtype=np.float64),
+            np.ascontiguousarray(w_out, dtype=np.float64),
+            float(step_rad),
+            int(max_moves),
+            self.ctrl,
+            self.lower,
+            self.upper,
+            saturate,
+            self.parents,
+            self.axes,
+            self.trans,
+            self.upto,
+            self.joint,
+            self.offset,
+            self.floor,
+            self.radius,
+            self.center,
+            self.brot,
+            self.half,
+            BROAD_MARGIN_M,
+            self.offsets,
+            self.dirs_z,
+            self.s_floor,
+            self.s_center,
+            self.s_rot,
+            self.s_half,
+            self.parallel,
+            self.safe_d,
+            self.range_cm,
+            TARGET_CAP_CM,
+        )
+        return status, outputs
+
 
 def supported(contacts: BatchContacts) -> bool:
     """Whether the compiled move covers this world and mode (else the numpy path runs)."""
@@ -266,6 +356,11 @@ __all__ = [
     "KERNEL_ALLOWED",
     "KERNEL_CONFIRM",
     "KERNEL_ILLEGAL",
+    "RUN_COLLISION",
+    "RUN_ILLEGAL",
+    "RUN_MAX_MOVES",
+    "RUN_NONFINITE",
+    "RUN_STOPPED",
     "HandKernel",
     "hand_kernel",
     "row_norms",

@@ -21,6 +21,7 @@ from oscar_kit.scene import Scene
 from oscar_kit.world.compiled import HandKernel, hand_kernel
 from oscar_kit.world.contacts import BatchContacts
 from oscar_kit.world.kinematics import ChainKinematics
+from oscar_kit.world.layout import LayoutSensors, SensorLayout
 from oscar_kit.world.motion import MoveChecker
 from oscar_kit.world.sensors import BatchSensors
 
@@ -64,6 +65,18 @@ class World:
         source = given if given is not None else self.contacts("hand").checkers[0]
         hand_radius = source.hand_radius_m
         self.sensors = BatchSensors(self.scenes, hand_radius_m=hand_radius)
+        self._layouts: dict[SensorLayout, LayoutSensors] = {}
+
+    def layout_sensors(self, layout: SensorLayout) -> LayoutSensors:
+        """The (cached) sensors of a layout on this arm (read from the whole arm's body
+        poses, :meth:`contacts` of ``"full_arm"``)."""
+        key = layout.without_noise()
+        if key not in self._layouts:
+            contacts = self.contacts("full_arm")
+            self._layouts[key] = LayoutSensors(
+                self.scenes, key, contacts.body_names, contacts.capsule_radius
+            )
+        return self._layouts[key]
 
     def contacts(self, mode: Mode) -> BatchContacts:
         """The (cached) contact queries of ``mode``."""

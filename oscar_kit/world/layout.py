@@ -1,0 +1,414 @@
+"""Sensor layouts as data: which range sensors an arm carries, where, and how they read.
+
+The paper's arm has six proximity sensors on the hand, along the world axes (§4.2); its §6
+names the next step, "infrared sensors ... placed along the robot arm to prevent collisions
+with the entire arm", and sensor noise as what simulation misses. A :class:`SensorLayout` is a
+list of :class:`SensorSite`: a point on one of the arm's collision bodies (the hand sphere, or a
+link's capsule, at a position along its axis) with a set of ray directions, in world axes or
+in the body's frame. Every ray starts on the body's surface (the point plus the body's radius
+along the ray) and reads the distance to the first obstacle or floor surface it meets, in cm,
+up to the layout's range; a ray that sees nothing reads exactly the range. Noise (Gaussian, in
+cm) and dropout (a missed reading, which reads the range) are options of the layout, off by
+default, and seeded per trial.
+
+:data:`LAYOUTS` holds the shipped layouts: ``paper`` (the six hand sensors, the paper's input)
+and ``arm`` (``paper`` plus two rings of four sensors on the forearm; chosen by measurement,
+``docs/sensor_layouts.md``). The sensor model itself is written once, in
+:class:`LayoutSensors`; the paper layout runs on :class:`~oscar_kit.world.sensors.BatchSensors`
+(and its compiled twin), which it equals bit for bit.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.errors import InvalidArgument, UnknownName
+from oscar_kit.scene import Scene
+from oscar_kit.world.sensors import (
+    SENSOR_DIRECTIONS,
+    SENSOR_NAMES,
+    SENSOR_RANGE_M,
+    SceneBoxes,
+    ray_mesh_distance,
+    scene_groups,
+)
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+Frame = Literal["world", "body"]
+
+#: The paper's six directions: world −x, +x, −y, +y, +z, −z.
+WORLD_SIX: tuple[tuple[float, float, float], ...] = tuple(
+    (float(d[0]), float(d[1]), float(d[2])) for d in SENSOR_DIRECTIONS
+)
+#: Four directions across a link (its body frame's ±x, ±y; the link's axis is its z).
+ACROSS_FOUR: tuple[tuple[float, float, float], ...] = (
+    (1.0, 0.0, 0.0),
+    (-1.0, 0.0, 0.0),
+    (0.0, 1.0, 0.0),
+    (0.0, -1.0, 0.0),
+)
+
+
+@dataclass(frozen=True)
+class SensorSite:
+    """A set of range sensors at one point of one collision body.
+
+    Attributes:
+        name: The site's name (sensor names are ``"<name>:<i>"``; the paper's hand sensors keep
+            their names, behind, front, ...).
+        body: The collision body it sits on (``"hand"``, ``"link2"`` = upper arm, ``"link3"``
+            = forearm, ...).
+        along: Position along the body's axis, -1 (its start) .. 1 (its end); 0 is its centre.
+        directions: Unit ray directions.
+        frame: ``"world"`` (directions in world axes, as the paper's) or ``"body"`` (in the
+            body's frame; they turn with the link).
+    """
+
+    name: str
+    body: str
+    along: float = 0.0
+    directions: tuple[tuple[float, float, float], ...] = WORLD_SIX
+    frame: Frame = "world"
+
+    def __post_init__(self) -> None:
+        if not self.name or ":" in self.name:
+            raise InvalidArgument(f"a sensor site needs a name without ':', got {self.name!r}")
+        if not (math.isfinite(self.along) and -1.0 <= self.along <= 1.0):
+            raise InvalidArgument(f"along must be in [-1, 1], got {self.along!r}")
+        if self.frame not in ("world", "body"):
+            raise UnknownName("sensor frame", self.frame, ("world", "body"))
+        d = np.asarray(self.directions, dtype=np.float64)
+        if d.ndim != 2 or d.shape[1] != 3 or not len(d):
+            raise InvalidArgument(
+                f"directions must be a list of 3-vectors, got {self.directions!r}"
+            )
+        if not np.allclose(np.linalg.norm(d, axis=1), 1.0, atol=1e-9):
+            raise InvalidArgument(
+                f"sensor directions must be unit vectors, got {self.directions!r}"
+            )
+        object.__setattr__(
+            self, "directions", tuple((float(r[0]), float(r[1]), float(r[2])) for r in d)
+        )
+        object.__setattr__(self, "along", float(self.along))
+
+
+@dataclass(frozen=True)
+class SensorLayout:
+    """The range sensors of an arm, their range and how they fail.
+
+    Attributes:
+        name: The layout's name.
+        sites: The sensor sites, in observation order.
+        range_m: Range of every sensor [m] (a clear sensor reads the range in cm).
+        noise_cm: Standard deviation of Gaussian noise added to each reading [cm] (0: none);
+            readings stay within [0, range].
+        dropout: Probability that a reading is missed (it then reads the range).
+        seed: Seed of the noise; each trial draws from its own stream, keyed on this seed and
+            the trial (its start, target and scene), so a trial's noise does not depend on the
+            batch it runs in.
+    """
+
+    name: str
+    sites: tuple[SensorSite, ...]
+    range_m: float = SENSOR_RANGE_M
+    noise_cm: float = 0.0
+    dropout: float = 0.0
+    seed: int = 0
+    _names: tuple[str, ...] = field(default=(), init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not self.sites:
+            raise InvalidArgument("a sensor layout needs at least one site")
+        if len({s.name for s in self.sites}) != len(self.sites):
+            raise InvalidArgument("sensor site names must be unique")
+        if not (math.isfinite(self.range_m) and self.range_m > 0.0):
+            raise InvalidArgument(f"range_m must be > 0 [m], got {self.range_m!r}")
+        if not (math.isfinite(self.noise_cm) and self.noise_cm >= 0.0):
+            raise InvalidArgument(f"noise_cm must be >= 0 [cm], got {self.noise_cm!r}")
+        if not (math.isfinite(self.dropout) and 0.0 <= self.dropout < 1.0):
+            raise InvalidArgument(f"dropout must be a probability in [0, 1), got {self.dropout!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise InvalidArgument(f"seed must be an integer >= 0, got {self.seed!r}")
+        names: list[str] = []
+        for site in self.sites:
+            if site.body == "hand" and site.directions == WORLD_SIX and site.frame == "world":
+                names.extend(SENSOR_NAMES if site.name == "hand" else ())
+                if site.name == "hand":
+                    continue
+            names.extend(f"{site.name}:{i}" for i in range(len(site.directions)))
+        object.__setattr__(self, "_names", tuple(names))
+
+    @property
+    def n_sensors(self) -> int:
+        """Number of sensors (readings per observation)."""
+        return sum(len(s.directions) for s in self.sites)
+
+    @property
+    def n_inputs(self) -> int:
+        """Network inputs under this layout: the 3 offset components, then the sensors."""
+        return 3 + self.n_sensors
+
+    @property
+    def sensor_names(self) -> tuple[str, ...]:
+        """The sensors' names, in observation order."""
+        return self._names
+
+    @property
+    def is_paper(self) -> bool:
+        """Whether these are the paper's six hand sensors, noise-free (the compiled path)."""
+        return self.without_noise() == PAPER_LAYOUT and self.noise_cm == 0 and self.dropout == 0
+
+    @property
+    def noisy(self) -> bool:
+        """Whether readings get noise or dropout."""
+        return self.noise_cm > 0.0 or self.dropout > 0.0
+
+    @property
+    def range_cm(self) -> float:
+        """The reading of a clear sensor [cm] (exactly 10.0 for the paper's 10 cm)."""
+        return round(self.range_m * 100.0, 9)
+
+    def without_noise(self) -> SensorLayout:
+        """The same sensors, noise-free."""
+        return replace(self, noise_cm=0.0, dropout=0.0, seed=0)
+
+    def replace(self, **changes: Any) -> SensorLayout:
+        """This layout with some settings changed (e.g. ``noise_cm=1.0, dropout=0.05``)."""
+        return replace(self, **changes)
+
+    # ------------------------------------------------------------------ files
+    def to_dict(self) -> dict[str, Any]:
+        """The layout as a JSON-ready dict (:meth:`from_dict` reads it back)."""
+        return {
+            "name": self.name,
+            "sites": [
+                {
+                    "name": s.name,
+                    "body": s.body,
+                    "along": s.along,
+                    "directions": [list(d) for d in s.directions],
+                    "frame": s.frame,
+                }
+                for s in self.sites
+            ],
+            "range_m": self.range_m,
+            "noise_cm": self.noise_cm,
+            "dropout": self.dropout,
+            "seed": self.seed,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SensorLayout:
+        """A layout from :meth:`to_dict`'s dict."""
+        try:
+            sites = tuple(
+                SensorSite(
+                    str(s["name"]),
+                    str(s["body"]),
+                    float(s.get("along", 0.0)),
+                    tuple((float(d[0]), float(d[1]), float(d[2])) for d in s["directions"]),
+                    s.get("frame", "world"),
+                )
+                for s in data["sites"]
+            )
+            return cls(
+                str(data["name"]),
+                sites,
+                float(data.get("range_m", SENSOR_RANGE_M)),
+                float(data.get("noise_cm", 0.0)),
+                float(data.get("dropout", 0.0)),
+                int(data.get("seed", 0)),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InvalidArgument(f"not a sensor layout: {exc}") from exc
+
+
+#: The paper's six hand sensors (§4.2).
+PAPER_LAYOUT = SensorLayout("paper", (SensorSite("hand", "hand"),))
+
+#: The arm layout: the paper's hand sensors and four sensors across the forearm at its middle
+#: and four at its wrist end (body frames: they turn with the link), 17 inputs. Of the blind
+#: DLS baseline's full-arm collisions it sees 67% before the hit (the paper's six: 36%; a ring
+#: on the upper arm as well adds none); ``docs/sensor_layouts.md``.
+ARM_LAYOUT = SensorLayout(
+    "arm",
+    (
+        SensorSite("hand", "hand"),
+        SensorSite("forearm", "link3", 0.0, ACROSS_FOUR, "body"),
+        SensorSite("wrist", "link3", 0.9, ACROSS_FOUR, "body"),
+    ),
+)
+
+#: The shipped layouts by name.
+LAYOUTS: dict[str, SensorLayout] = {"paper": PAPER_LAYOUT, "arm": ARM_LAYOUT}
+
+
+def get_layout(layout: str | SensorLayout | Mapping[str, Any] | None) -> SensorLayout:
+    """A layout from its name (:data:`LAYOUTS`), itself, its dict, or ``None`` (paper)."""
+    if layout is None:
+        return PAPER_LAYOUT
+    if isinstance(layout, SensorLayout):
+        return layout
+    if isinstance(layout, str):
+        if layout not in LAYOUTS:
+            raise UnknownName("sensor layout", layout, tuple(LAYOUTS))
+        return LAYOUTS[layout]
+    if isinstance(layout, Mapping):
+        return SensorLayout.from_dict(layout)
+    raise InvalidArgument(
+        f"a sensor layout is a name {sorted(LAYOUTS)}, a SensorLayout or its dict; "
+        f"got {type(layout).__name__}"
+    )
+
+
+def trial_noise_keys(
+    layout: SensorLayout, start_q: FloatArray, target: FloatArray, scene: IntArray
+) -> list[list[int]]:
+    """Per trial, the seed sequence of its noise stream: ``[layout.seed, trial hash...]``."""
+    keys = []
+    for q, t, s in zip(start_q, target, scene, strict=True):
+        digest = hashlib.blake2b(
+            np.asarray(q, np.float64).tobytes()
+            + np.asarray(t, np.float64).tobytes()
+            + int(s).to_bytes(8, "little", signed=True),
+            digest_size=16,
+        ).digest()
+        keys.append([layout.seed, *np.frombuffer(digest, dtype=np.uint32).tolist()])
+    return keys
+
+
+class LayoutSensors:
+    """A sensor layout on an arm in a list of scenes: readings from the arm's body poses.
+
+    Args:
+        scenes: The scenes, indexed by the ``scene`` argument of :meth:`read_cm`.
+        layout: The sensors.
+        body_names: The collision bodies' names, in the order of the poses' body axis.
+        body_radius: Each body's radius [m] (rays start on its surface).
+    """
+
+    def __init__(
+        self,
+        scenes: Sequence[Scene],
+        layout: SensorLayout,
+        body_names: Sequence[str],
+        body_radius: FloatArray,
+    ) -> None:
+        self.layout = layout
+        self.scenes = tuple(scenes)
+        self.boxes = SceneBoxes(self.scenes)
+        self.floor = np.array([s.floor for s in self.scenes])
+        names = list(body_names)
+        body, along, radius, dirs, in_body = [], [], [], [], []
+        for site in layout.sites:
+            if site.body not in names:
+                raise UnknownName("sensor body", site.body, tuple(names))
+            b = names.index(site.body)
+            for d in site.directions:
+                body.append(b)
+                along.append(site.along)
+                radius.append(float(body_radius[b]))
+                dirs.append(d)
+                in_body.append(site.frame == "body")
+        self.body = np.array(body, dtype=np.int64)
+        self.along = np.array(along)
+        self.radius = np.array(radius)
+        self.directions = np.array(dirs, dtype=np.float64)  # (S, 3)
+        self.in_body = np.array(in_body, dtype=bool)
+        self.range_cm = layout.range_cm
+        self._has_mesh = np.array([bool(m) for m in self.boxes.meshes])
+
+    def rays(
+        self, rotation: FloatArray, translation: FloatArray, half_axis: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Ray origins and directions (n, S, 3) [m] from body poses ((n, bodies, 3, 3),
+        (n, bodies, 3), (n, bodies, 3))."""
+        b = self.body
+        point = translation[:, b] + self.along[None, :, None] * half_axis[:, b]
+        world = np.broadcast_to(self.directions, point.shape)
+        turned = np.einsum("nsij,sj->nsi", rotation[:, b], self.directions)
+        dirs = np.where(self.in_body[None, :, None], turned, world)
+        return point + self.radius[None, :, None] * dirs, dirs
+
+    def distances_m(self, origins: FloatArray, dirs: FloatArray, scene: IntArray) -> FloatArray:
+        """Uncapped distances [m] along each ray, (n, S): slab tests against the boxes, the
+        floor as a plane, trimesh's ray casting against any other obstacle."""
+        n, s_count = origins.shape[:2]
+        best = np.full((n, s_count), np.inf)
+        floor = self.floor[scene]
+        oz, dz = origins[:, :, 2], dirs[:, :, 2]
+        down = dz < 0.0
+        plane = np.where(oz <= 0.0, 0.0, np.where(down, oz / np.where(down, -dz, 1.0), np.inf))
+        best = np.where(floor[:, None], np.minimum(best, plane), best)
+        bx = self.boxes
+        for sc, rows in scene_groups(scene):
+            o, d = origins[rows], dirs[rows]
+            for j in range(bx.n_boxes):
+                if bx.index[sc, j] < 0:
+                    continue
+                rot, half = bx.rotation[sc, j], bx.half[sc, j]
+                lo = (o - bx.center[sc, j]) @ rot  # (m, S, 3) in the box frame
+                ld = d @ rot
+                parallel = np.abs(ld) < 1e-15
+                safe = np.where(parallel, 1.0, ld)
+                t1, t2 = (-half - lo) / safe, (half - lo) / safe
+                t_lo = np.where(parallel, -np.inf, np.minimum(t1, t2)).max(axis=-1)
+                t_hi = np.where(parallel, np.inf, np.maximum(t1, t2)).min(axis=-1)
+                outside = (parallel & (np.abs(lo) > half)).any(axis=-1)
+                hit = (t_lo <= t_hi) & (t_hi >= 0.0) & ~outside
+                best[rows] = np.minimum(best[rows], np.where(hit, np.maximum(t_lo, 0.0), np.inf))
+            if self._has_mesh[sc]:
+                flat_o, flat_d = o.reshape(-1, 3), d.reshape(-1, 3)
+                for _, obstacle in bx.meshes[sc]:
+                    dist = ray_mesh_distance(flat_o, flat_d, obstacle).reshape(o.shape[:2])
+                    best[rows] = np.minimum(best[rows], dist)
+        return best
+
+    def read_cm(
+        self,
+        rotation: FloatArray,
+        translation: FloatArray,
+        half_axis: FloatArray,
+        scene: IntArray,
+    ) -> FloatArray:
+        """Noise-free readings [cm], (n, S); exactly the range when nothing is near."""
+        origins, dirs = self.rays(rotation, translation, half_axis)
+        return np.minimum(self.distances_m(origins, dirs, scene) * 100.0, self.range_cm)
+
+
+def add_noise(
+    layout: SensorLayout, readings_cm: FloatArray, rngs: Sequence[np.random.Generator]
+) -> FloatArray:
+    """Readings with the layout's noise and dropout, one generator per row (the row's trial)."""
+    if not layout.noisy:
+        return readings_cm
+    out = readings_cm.copy()
+    width = readings_cm.shape[1]
+    for i, rng in enumerate(rngs):
+        noise = rng.normal(0.0, layout.noise_cm, size=width) if layout.noise_cm else 0.0
+        missed = rng.random(width) < layout.dropout if layout.dropout else False
+        out[i] = np.where(missed, layout.range_cm, np.clip(out[i] + noise, 0.0, layout.range_cm))
+    return out
+
+
+__all__ = [
+    "ACROSS_FOUR",
+    "ARM_LAYOUT",
+    "LAYOUTS",
+    "PAPER_LAYOUT",
+    "WORLD_SIX",
+    "LayoutSensors",
+    "SensorLayout",
+    "SensorSite",
+    "add_noise",
+    "get_layout",
+    "trial_noise_keys",
+]

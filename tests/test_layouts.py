@@ -1,0 +1,234 @@
+"""Sensor layouts: the sensor model against independent geometry, networks of any input width
+under their recorded layout, and seeded noise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import oscar_kit as ok
+from oscar_kit.bench.workloads import random_networks
+from oscar_kit.evolution import EvolutionConfig, EvolutionRun
+from oscar_kit.reach.rules import ReachRules
+from oscar_kit.rollout import BatchedBackend, TrialBatch
+from oscar_kit.sane import SANEParams
+from oscar_kit.scene import Scene
+from oscar_kit.world import World
+from oscar_kit.world.layout import (
+    ARM_LAYOUT,
+    LAYOUTS,
+    PAPER_LAYOUT,
+    SensorLayout,
+    SensorSite,
+    get_layout,
+)
+
+
+def _configs(rng, n):
+    q = np.zeros((n, 6))
+    q[:, 0] = rng.uniform(-1.5, 1.5, n)
+    q[:, 1] = rng.uniform(-1.9, 1.9, n)
+    q[:, 2] = rng.uniform(-2.6, 2.6, n)
+    return q
+
+
+def _read(world, layout, q, scene):
+    poses = world.contacts("full_arm").body_poses(q)
+    sensors = world.layout_sensors(layout)
+    origins, dirs = sensors.rays(poses.rotation, poses.translation, poses.half_axis)
+    read = sensors.read_cm(poses.rotation, poses.translation, poses.half_axis, scene)
+    return origins, dirs, read
+
+
+def test_the_paper_layout_is_the_hand_sensors_bit_for_bit(robot, rng) -> None:
+    scenes = ok.paper_scenes()
+    world = World(robot, scenes)
+    q = _configs(rng, 600)
+    scene = rng.integers(0, 12, 600)
+    renamed = PAPER_LAYOUT.replace(name="copy")  # the general path, not the paper's own
+    _, _, general = _read(world, renamed, q, scene)
+    hand = world.contacts("full_arm").body_poses(q).translation[:, -1]
+    np.testing.assert_array_equal(general, world.sensors.read_cm(hand, scene))
+    assert (general < 10.0).sum() > 20
+
+
+def test_arm_rays_against_trimesh_ray_casting_and_the_floor_plane(robot, rng) -> None:
+    """Every ray of the arm layout, in every paper scene, against trimesh's ray casting on the
+    box's triangles and the analytic floor plane."""
+    scenes = ok.paper_scenes()
+    world = World(robot, scenes)
+    q = _configs(rng, 400)
+    scene = rng.integers(0, 12, 400)
+    origins, dirs, read = _read(world, ARM_LAYOUT, q, scene)
+    assert read.shape == (400, ARM_LAYOUT.n_sensors)
+    near = 0
+    for i in range(400):
+        box = scenes[int(scene[i])].obstacles[0].mesh
+        o, d = origins[i], dirs[i]
+        want = np.full(len(o), np.inf)
+        loc, ray, _ = box.ray.intersects_location(o, d, multiple_hits=True)
+        for p, r in zip(loc, ray, strict=True):
+            t = float(np.dot(p - o[r], d[r]))
+            if t >= 0:
+                want[r] = min(want[r], t)
+        want[box.contains(o)] = 0.0
+        down = d[:, 2] < 0
+        floor = np.where(o[:, 2] <= 0, 0.0, np.where(down, o[:, 2] / -np.where(down, d[:, 2], -1), np.inf))
+        want = np.minimum(np.minimum(want, floor) * 100.0, 10.0)
+        np.testing.assert_allclose(read[i], want, atol=1e-7)
+        near += int((want < 10.0).sum())
+    assert near > 100  # the rays do see things
+
+
+def test_rays_start_on_the_link_surface_and_turn_with_it(robot, rng) -> None:
+    world = World(robot, [ok.paper_scene(0)])
+    q = _configs(rng, 50)
+    origins, dirs, _ = _read(world, ARM_LAYOUT, q, np.zeros(50, np.int64))
+    poses = world.contacts("full_arm").body_poses(q)
+    forearm = world.contacts("full_arm").body_names.index("link3")
+    axis = poses.half_axis[:, forearm]
+    axis = axis / np.linalg.norm(axis, axis=1, keepdims=True)
+    ring = slice(6, 10)  # the forearm ring, across the link
+    np.testing.assert_allclose(np.einsum("nsi,ni->ns", dirs[:, ring], axis), 0.0, atol=1e-12)
+    gap = origins[:, ring] - poses.translation[:, forearm][:, None]
+    np.testing.assert_allclose(np.linalg.norm(gap, axis=2), 0.05, atol=1e-12)  # forearm radius
+
+
+def test_a_sphere_obstacle_against_the_closed_form(robot) -> None:
+    """Ray casting on a mesh obstacle (a fine icosphere) against the analytic ray-sphere hit."""
+    center, radius = np.array([0.55, 0.1, 0.8]), 0.12
+    ball = trimesh.creation.icosphere(subdivisions=5, radius=radius)
+    ball.apply_translation(center)
+    world = World(robot, [Scene([ball], floor=False)])
+    rng = np.random.default_rng(7)
+    q = _configs(rng, 3000)
+    origins, dirs, read = _read(world, ARM_LAYOUT, q, np.zeros(3000, np.int64))
+    oc = origins - center
+    b = np.einsum("nsi,nsi->ns", oc, dirs)
+    c = np.einsum("nsi,nsi->ns", oc, oc) - radius**2
+    disc = b * b - c
+    t = np.where(disc >= 0, -b - np.sqrt(np.maximum(disc, 0)), np.inf)
+    t = np.where(c <= 0, 0.0, np.where(t >= 0, t, np.inf))
+    want = np.minimum(t * 100.0, 10.0)
+    seen = want < 10.0
+    assert seen.sum() > 30
+    np.testing.assert_allclose(read[seen], want[seen], atol=0.05)  # the mesh's facets: < 0.5 mm
+
+
+def test_layouts_as_data() -> None:
+    assert get_layout(None) is PAPER_LAYOUT and get_layout("arm") is ARM_LAYOUT
+    assert ARM_LAYOUT.n_inputs == 17 and PAPER_LAYOUT.n_inputs == 9
+    assert PAPER_LAYOUT.sensor_names == ("behind", "front", "left", "right", "above", "below")
+    for layout in (*LAYOUTS.values(), ARM_LAYOUT.replace(noise_cm=1.5, dropout=0.1, seed=3)):
+        assert SensorLayout.from_dict(layout.to_dict()) == layout
+        assert ReachRules.from_dict(ReachRules(sensors=layout).to_dict()).sensors == layout
+    with pytest.raises(ok.OscarError, match="sensor layout"):
+        get_layout("everywhere")
+    with pytest.raises(ok.OscarError, match="unit vectors"):
+        SensorSite("x", "link3", 0.0, ((1.0, 1.0, 0.0),))
+    with pytest.raises(ok.OscarError, match="along"):
+        SensorSite("x", "link3", 1.5)
+    with pytest.raises(ok.OscarError, match="dropout"):
+        ARM_LAYOUT.replace(dropout=1.0)
+    with pytest.raises(ok.OscarError, match="sensor body"):
+        World(ok.Oscar6(), [ok.paper_scene(0)]).layout_sensors(
+            SensorLayout("bad", (SensorSite("s", "link9"),))
+        )
+
+
+def _arm_network(rng) -> ok.ControllerNetwork:
+    labels = rng.integers(0, ARM_LAYOUT.n_inputs + 7, size=(16, 12))
+    weights = rng.normal(0, 2, size=(16, 12))
+    return ok.ControllerNetwork(labels, weights, "primary", {"sensors": "arm", "mode": "full_arm"})
+
+
+def test_networks_of_any_width_run_under_their_recorded_layout(robot, rng, tmp_path) -> None:
+    net = _arm_network(rng)
+    assert net.n_inputs == 17 and net.w_in.shape == (16, 17) and net.rules.sensors == ARM_LAYOUT
+    back = ok.ControllerNetwork.load(net.save(tmp_path / "arm.npz"))
+    assert back.rules == net.rules and np.array_equal(back.w_in, net.w_in)
+    # evaluate replays it under its layout; the batched back-end gives the per-arm results.
+    placements = [1, 4]
+    report = ok.evaluate(back, placements=placements)
+    assert report.mode == "full_arm" and report.n_trials > 50
+    with pytest.raises(ok.OscarError, match="sensor layout 'arm'"):
+        ok.evaluate(back, placements=placements, sensors="paper")
+    with pytest.raises(ok.OscarError, match="last dimension 17"):
+        back.outputs(np.zeros(9))
+    paper_rules = ReachRules(mode="full_arm")
+    trials = TrialBatch(np.array([1]), np.array([[0.3, 0.2, 0.4, 0, 0, 0]]), np.array([[0.7, 0, 0.6]]))
+    with pytest.raises(ok.OscarError, match="do not read this sensor layout"):
+        BatchedBackend(robot).run(back.w_in, back.w_out, trials, paper_rules)
+
+
+def test_serial_and_batched_agree_under_the_arm_layout(robot) -> None:
+    from oscar_kit.bench.workloads import protocol_batch
+    from oscar_kit.rollout import SerialBackend
+
+    trials = protocol_batch(robot, seed=0).take(np.arange(60))
+    rng = np.random.default_rng(3)
+    labels = rng.integers(0, 24, size=(60, 16, 12))
+    weights = rng.normal(0, 2, size=(60, 16, 12))
+    w_in, w_out = ok.network.decode_neurons(labels, weights, 17)
+    for mode in ("hand", "full_arm"):
+        rules = ReachRules(mode=mode, sensors="arm")
+        a = BatchedBackend(robot).run(w_in, w_out, trials, rules)
+        b = SerialBackend(robot).run(w_in, w_out, trials, rules)
+        for f in ("outcome", "moves", "final_q", "score"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+
+
+def test_noise_is_seeded_per_trial_and_bounded(robot) -> None:
+    from oscar_kit.bench.workloads import protocol_batch
+
+    trials = protocol_batch(robot, seed=0).take(np.arange(80))
+    w_in, w_out = random_networks(np.random.default_rng(2), 80, weight_sd=0.5)
+    noisy = PAPER_LAYOUT.replace(noise_cm=2.0, dropout=0.1, seed=4)
+    rules = ReachRules(sensors=noisy)
+    backend = BatchedBackend(robot)
+    full = backend.run(w_in, w_out, trials, rules)
+    part = backend.run(w_in[40:], w_out[40:], trials.take(np.arange(40, 80)), rules)
+    np.testing.assert_array_equal(full.final_q[40:], part.final_q)  # a trial's own noise
+    clean = backend.run(w_in, w_out, trials, ReachRules())
+    assert not np.array_equal(full.final_q, clean.final_q)
+    other = backend.run(w_in, w_out, trials, ReachRules(sensors=noisy.replace(seed=5)))
+    assert not np.array_equal(full.final_q, other.final_q)
+    # Readings: within [0, range]; dropouts read the range; the same observation twice is equal.
+    from oscar_kit.reach.engine import Lockstep
+
+    world = World(robot, ok.paper_scenes())
+    t = trials.take(np.arange(10))
+    ls = Lockstep(world, rules, t.start_q, t.target, t.placement)
+    first, again = ls.inputs().sensors_cm, ls.inputs().sensors_cm
+    np.testing.assert_array_equal(first, again)
+    assert np.all((first >= 0) & (first <= 10.0))
+    quiet = Lockstep(world, ReachRules(), t.start_q, t.target, t.placement)
+    assert not np.array_equal(first, quiet.inputs().sensors_cm)
+
+
+def test_evolving_with_the_arm_layout(robot, tmp_path) -> None:
+    cfg = EvolutionConfig(
+        generations=2,
+        seed=1,
+        mode="full_arm",
+        sensors="arm",
+        params=SANEParams(n_neurons=80, n_blueprints=20),
+        final_protocol=False,
+    )
+    assert cfg.params.n_units == 24 and cfg.rules.sensors == ARM_LAYOUT
+    result = EvolutionRun(cfg, tmp_path / "run", robot=robot, progress=False).run()
+    assert result.best.n_inputs == 17 and result.best.rules.sensors == ARM_LAYOUT
+    saved = ok.ControllerNetwork.load(tmp_path / "run" / "best.npz")
+    assert saved.rules == result.best.rules
+    with pytest.raises(ok.OscarError, match="n_units"):
+        EvolutionConfig(sensors="arm", params=SANEParams(n_units=20))
+
+
+def test_the_env_observes_the_layout(robot) -> None:
+    from oscar_kit.env import OscarReachEnv
+
+    env = OscarReachEnv(rules=ReachRules(mode="full_arm", sensors="arm"), robot=robot)
+    obs, _ = env.reset(seed=3)
+    assert env.observation_space.shape == (17,) and obs.shape == (17,)
+    assert env.observation_space.contains(obs)

@@ -104,7 +104,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from oscar_kit.evaluation import evaluate
     from oscar_kit.task import check_joint_limits
 
-    mode = check_mode(args.mode)
+    mode = None if args.mode is None else check_mode(args.mode)
     robot = Oscar6()
     controller = _load_controller(args, robot)
     scenes = None
@@ -125,7 +125,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report.to_dict()))
     else:
-        _print_report_table(report.table(), f"test protocol: {report.controller}, {mode} mode")
+        _print_report_table(
+            report.table(), f"test protocol: {report.controller}, {report.mode} mode"
+        )
     return 0
 
 
@@ -155,6 +157,8 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
         settings["joint_limits"] = check_joint_limits(args.joint_limits)
     if args.sensors is not None:
         settings["sensors"] = args.sensors
+    if args.scenes is not None:
+        settings["scenes"] = args.scenes
     if args.sensor_noise is not None:
         settings["sensor_noise_cm"] = args.sensor_noise
     if args.sensor_dropout is not None:
@@ -351,7 +355,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME",
         help="a baseline controller: dls, joint-path, camera-linear or planner",
     )
-    ev.add_argument("--mode", default="hand", help="collision mode: hand (paper) or full_arm")
+    ev.add_argument(
+        "--mode",
+        default=None,
+        help="collision mode: hand (paper) or full_arm (default: the mode a network was "
+        "evolved in, else hand)",
+    )
     ev.add_argument("--seed", type=int, default=0, help="seed of the start configurations")
     ev.add_argument(
         "--joint-limits",
@@ -417,6 +426,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LAYOUT",
         help="the networks' sensor layout: paper (6 hand sensors, 9 inputs) or arm (also two "
         "rings of 4 on the forearm, 17 inputs); docs/sensor_layouts.md",
+    )
+    evo.add_argument(
+        "--scenes",
+        default=None,
+        metavar="NAME",
+        help="paper (the 12 placements) or a generated benchmark, e.g. mixed-v1 (train on its "
+        "training scenes, test on its held-out ones)",
     )
     evo.add_argument("--sensor-noise", type=float, metavar="CM", help="Gaussian noise [cm]")
     evo.add_argument(

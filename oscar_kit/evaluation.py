@@ -152,8 +152,16 @@ def protocol_trials(
         if not np.all(np.isfinite(test)):
             bad = int(np.flatnonzero(~np.isfinite(test).all(axis=1))[0])
             raise InvalidArgument(f"targets must be finite [m]; row {bad} is {test[bad].tolist()}")
-    ks = _placements(placements)
-    scene_list = [paper_scene(k) for k in ks] if scenes is None else list(scenes)
+    if scenes is None:
+        ks = _placements(placements)
+        scene_list = [paper_scene(k) for k in ks]
+    else:
+        scene_list = list(scenes)
+        ks = list(range(len(scene_list))) if placements is None else [int(k) for k in placements]
+        if len(ks) != len(scene_list) or any(k < 0 for k in ks):
+            raise InvalidArgument(
+                f"give one index >= 0 per scene: {len(scene_list)} scenes, indices {ks}"
+            )
     samplers = [ReachTask(robot, s, mode="full_arm") for s in scene_list]
     keys, tasks, rngs, skipped = [], [], [], 0
     for i, target in enumerate(test):

@@ -128,3 +128,51 @@ def test_bench_json_is_one_object() -> None:
         data = report["modes"][mode]
         assert data["outcomes"]["serial"] == data["outcomes"]["batched"]  # same 20 trials
         assert data["moves_per_s"]["batched"] > 0 and data["moves_per_s"]["serial"] > 0
+
+
+def test_sensor_layouts_and_scenes_on_the_command_line(tmp_path) -> None:
+    """evolve --sensors arm records the layout; evaluate replays it, refuses another layout in
+    one line, and runs on a generated benchmark's held-out scenes."""
+    out = tmp_path / "arm"
+    cli = [sys.executable, "-m", "oscar_kit.cli"]
+    evolve = [
+        *cli,
+        "evolve",
+        "--recipe",
+        "paper",
+        "--generations",
+        "1",
+        "--mode",
+        "full_arm",
+        "--sensors",
+        "arm",
+        "--sensor-noise",
+        "0.5",
+        "--set",
+        "params.n_neurons=80,params.n_blueprints=20,final_protocol=false",
+        "--out",
+        str(out),
+        "--json",
+    ]
+    subprocess.run(evolve, capture_output=True, text=True, check=True, timeout=600)
+    net = out / "best.npz"
+    from oscar_kit import ControllerNetwork
+
+    saved = ControllerNetwork.load(net)
+    assert saved.n_inputs == 17 and saved.layout.name == "arm" and saved.layout.noise_cm == 0.5
+    report = subprocess.run(
+        [*cli, "evaluate", "--controller", str(net), "--scenes", "mixed-v1", "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=600,
+    )
+    data = json.loads(report.stdout)
+    assert data["mode"] == "full_arm" and data["n_trials"] == 384
+    bad = subprocess.run(
+        [*cli, "evaluate", "--controller", str(net), "--sensors", "paper"],
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2 and "reads sensor layout 'arm'" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1

@@ -74,7 +74,9 @@ def test_arm_rays_against_trimesh_ray_casting_and_the_floor_plane(robot, rng) ->
                 want[r] = min(want[r], t)
         want[box.contains(o)] = 0.0
         down = d[:, 2] < 0
-        floor = np.where(o[:, 2] <= 0, 0.0, np.where(down, o[:, 2] / -np.where(down, d[:, 2], -1), np.inf))
+        floor = np.where(
+            o[:, 2] <= 0, 0.0, np.where(down, o[:, 2] / -np.where(down, d[:, 2], -1), np.inf)
+        )
         want = np.minimum(np.minimum(want, floor) * 100.0, 10.0)
         np.testing.assert_allclose(read[i], want, atol=1e-7)
         near += int((want < 10.0).sum())
@@ -157,7 +159,9 @@ def test_networks_of_any_width_run_under_their_recorded_layout(robot, rng, tmp_p
     with pytest.raises(ok.OscarError, match="last dimension 17"):
         back.outputs(np.zeros(9))
     paper_rules = ReachRules(mode="full_arm")
-    trials = TrialBatch(np.array([1]), np.array([[0.3, 0.2, 0.4, 0, 0, 0]]), np.array([[0.7, 0, 0.6]]))
+    trials = TrialBatch(
+        np.array([1]), np.array([[0.3, 0.2, 0.4, 0, 0, 0]]), np.array([[0.7, 0, 0.6]])
+    )
     with pytest.raises(ok.OscarError, match="do not read this sensor layout"):
         BatchedBackend(robot).run(back.w_in, back.w_out, trials, paper_rules)
 

@@ -70,3 +70,45 @@ def test_the_protocol_runs_on_generated_scenes(robot) -> None:
     assert report.n_trials > 10 and {p.placement for p in report.per_placement} <= {0, 1}
     with pytest.raises(InvalidArgument, match="not both"):
         ok.evaluate(DLSController(robot), robot=robot, scenes=scenes, placements=[0])
+
+
+def test_evolving_on_a_generated_benchmark(robot, tmp_path) -> None:
+    """Training and validation trials in the benchmark's training scenes, the per-generation
+    test and the final protocol in its held-out ones; the final report is `evaluate`'s."""
+    from oscar_kit.evolution import EvolutionConfig, EvolutionRun
+    from oscar_kit.evolution.trials import TrialRunner, test_trials, training_trials
+    from oscar_kit.sane import SANEParams
+
+    base = dict(
+        generations=2,
+        seed=3,
+        mode="full_arm",
+        scenes="mixed-v1",
+        params=SANEParams(n_neurons=80, n_blueprints=20),
+        select_on="validation",
+    )
+    config = EvolutionConfig(**base)
+    runner = TrialRunner(robot, config.rules, scenes="mixed-v1")
+    bench = load_benchmark("mixed-v1")
+    n_train = len(bench.train)
+    assert len(runner.scenes) == n_train + len(bench.test)
+    train = training_trials(robot, config, 0, runner)
+    assert train.placement.max() < n_train
+    test = test_trials(robot, 3, runner)
+    assert test.placement.min() >= n_train
+    result = EvolutionRun(config, tmp_path / "one", robot=robot, progress=False).run()
+    report = ok.evaluate(result.best, scenes=bench.test)
+    assert result.final_report is not None
+    mine, theirs = result.final_report.to_dict(), report.to_dict()
+    for key in ("n_trials", "pct_within_10cm", "pct_collision", "mean_final_distance_cm"):
+        assert mine[key] == pytest.approx(theirs[key], rel=1e-9), key
+    two = EvolutionRun(
+        EvolutionConfig(**base, workers=2, final_protocol=False),
+        tmp_path / "two",
+        robot=robot,
+        progress=False,
+    ).run()
+    strip = [{k: v for k, v in r.items() if k != "wall_time_s"} for r in result.history]
+    assert strip == [{k: v for k, v in r.items() if k != "wall_time_s"} for r in two.history]
+    with pytest.raises(ok.OscarError, match="scene set"):
+        EvolutionConfig(scenes="mixed-v9")

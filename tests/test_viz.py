@@ -619,6 +619,40 @@ def test_sensor_rays_start_on_the_hand_sphere_and_are_as_long_as_the_readings(
     assert np.min(sensors.read_m(episode.hand[-1])) < ok.SENSOR_RANGE_M
 
 
+def _quaternion_y(q) -> np.ndarray:
+    """The y column of the rotation of a meshcat quaternion [x, y, z, w]."""
+    x, y, z, w = q
+    return np.array([2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)])
+
+
+def test_the_rays_of_a_sensor_layout_move_with_the_links(robot, server, episode) -> None:
+    from oscar_kit.viz.animation import LayoutRays
+
+    scene = ok.paper_scene(PLACEMENT)
+    with MeshcatViewer(
+        robot, scene, zmq_url=server.zmq_url, show_sensors=True, sensor_layout="arm", quiet=True
+    ) as v:
+        v.play(episode, move_duration_s=0.1)
+        commands = _commands(v.static_html())
+    anim = _animation(commands)
+    rays = LayoutRays(robot, scene, ok.ReachRules(sensors="arm").sensors)
+    n_rays = 14
+    assert f"{ROOT}/arms/0/sensors" not in anim  # not the paper's six
+    seen = 0
+    for k, q in enumerate(episode.q):
+        origins, dirs, readings = rays.read(q)
+        for i in range(n_rays):
+            path = f"{ROOT}/arms/0/layout_rays/{i}"
+            _, positions = anim[path][".position"]
+            _, quats = anim[path][".quaternion"]
+            np.testing.assert_allclose(positions[k], origins[i], atol=1e-9)
+            np.testing.assert_allclose(_quaternion_y(quats[k]), dirs[i], atol=1e-9)
+            _, scales = anim[f"{path}/beam"][".scale"]
+            assert scales[k][1] == pytest.approx(max(readings[i], 1e-4), abs=1e-12)
+            seen += readings[i] < 0.1 - 1e-9
+    assert seen > 0  # some ray sees the box or the floor during the trial
+
+
 def test_collision_geometry_is_drawn_on_request(robot, server) -> None:
     with MeshcatViewer(robot, zmq_url=server.zmq_url, show_collision=True, quiet=True) as v:
         v.show(robot.neutral())

@@ -36,7 +36,9 @@ small = ok.tutorial_budget() == "small"
 
 # %%
 for name, layout in LAYOUTS.items():
-    sites = ", ".join(f"{s.name} on {s.body} ({len(s.directions)}, {s.frame})" for s in layout.sites)
+    sites = ", ".join(
+        f"{s.name} on {s.body} ({len(s.directions)}, {s.frame})" for s in layout.sites
+    )
     print(f"{name:6s} {layout.n_inputs:2d} inputs: {sites}")
 noisy = LAYOUTS["arm"].replace(noise_cm=1.0, dropout=0.05, seed=7)
 print("with noise:", noisy.noise_cm, "cm,", noisy.dropout, "dropout (seeded per trial)")

@@ -49,6 +49,7 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "sensors": "paper",
     "sensor_noise_cm": 0.0,
     "sensor_dropout": 0.0,
+    "scenes": "paper",
 }
 
 
@@ -102,6 +103,11 @@ class EvolutionConfig:
         sensor_noise_cm: Gaussian noise on every reading [cm] (*beyond the paper*; 0: none).
         sensor_dropout: Probability that a reading is missed and reads the range (*beyond the
             paper*; 0: none).
+        scenes: Where trials happen: ``"paper"`` (the 12 placements, one box each) or a
+            generated benchmark (``"mixed-v1"``, :mod:`oscar_kit.scene_gen`: training and
+            validation trials in its training scenes, the per-generation test and the final
+            protocol in its held-out test scenes; *beyond the paper*, its §6 "less regular
+            obstacles").
     """
 
     stage: str = "primary"
@@ -127,6 +133,7 @@ class EvolutionConfig:
     sensors: str = "paper"
     sensor_noise_cm: float = 0.0
     sensor_dropout: float = 0.0
+    scenes: str = "paper"
 
     def __post_init__(self) -> None:
         if self.stage not in STAGES:
@@ -157,6 +164,9 @@ class EvolutionConfig:
         if not (math.isfinite(penalty) and penalty >= 0.0):
             raise InvalidArgument(f"collision_penalty must be a number >= 0, got {penalty!r}")
         object.__setattr__(self, "collision_penalty", float(penalty))
+        from oscar_kit.scene_gen import BENCHMARKS
+
+        check_choice("scene set", self.scenes, ("paper", *sorted(BENCHMARKS)))
         layout = self.layout  # validates the layout name and the noise settings
         if self.params.n_units != layout.n_inputs + 7:
             if self.params.n_units != SANEParams().n_units:

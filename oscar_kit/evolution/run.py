@@ -34,6 +34,7 @@ from oscar_kit.evolution.trials import (
     TrialSet,
     concat_outcomes,
     draw_and_run,
+    run_scenes,
     test_trials,
     training_trials,
     validation_trials,
@@ -164,6 +165,7 @@ class EvolutionRun:
             config.rules.replace(step_limit_deg=PRIMARY_STEP_DEG),
             self.primary,
             self.backend,
+            config.scenes,
         )
         self._test = test_trials(self.robot, config.seed, self.runner)
         self._validation = (
@@ -256,11 +258,16 @@ class EvolutionRun:
         from oscar_kit.rollout.evaluate import evaluate_networks
 
         rules = self.runner.rules  # the primary's: the secondary runs at its own step limit
+        runner = self.runner
+        where: dict[str, Any] = {}
+        if self.config.scenes != "paper":  # the benchmark's held-out test scenes
+            tests = list(runner.test_scenes)
+            where = {"scenes": [runner.scenes[k] for k in tests], "scene_offset": tests[0]}
         if net.stage == "secondary" and self.primary is not None:
             return evaluate_networks(
-                self.primary, net, robot=self.robot, backend=self.backend, rules=rules
+                self.primary, net, robot=self.robot, backend=self.backend, rules=rules, **where
             )
-        return evaluate_networks(net, robot=self.robot, backend=self.backend, rules=rules)
+        return evaluate_networks(net, robot=self.robot, backend=self.backend, rules=rules, **where)
 
     def _metadata(self, generation: int, test: dict[str, float]) -> dict[str, Any]:
         from oscar_kit import __version__
@@ -544,13 +551,15 @@ class EvolutionRun:
 
 
 def make_run_backend(config: EvolutionConfig, robot: Oscar6) -> RolloutBackend:
-    """The rollout back-end of a run's settings (batched, processes or Ray)."""
+    """The rollout back-end of a run's settings (batched, processes or Ray), over the run's
+    scenes (:func:`~oscar_kit.evolution.trials.run_scenes`)."""
+    scenes = None if config.scenes == "paper" else list(run_scenes(config.scenes)[0])
     if config.ray_address is not None:
         address = None if config.ray_address == "local" else config.ray_address
-        return RayBackend(robot, workers=config.workers, address=address)
+        return RayBackend(robot, scenes, workers=config.workers, address=address)
     if config.workers > 1:
-        return ProcessBackend(robot, workers=config.workers)
-    return BatchedBackend(robot)
+        return ProcessBackend(robot, scenes, workers=config.workers)
+    return BatchedBackend(robot, scenes)
 
 
 def replace_network(net: ControllerNetwork, metadata: dict[str, Any]) -> ControllerNetwork:

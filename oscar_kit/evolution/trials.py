@@ -20,7 +20,7 @@ from oscar_kit.network import ControllerNetwork
 from oscar_kit.reach.rules import ReachRules
 from oscar_kit.robot import Oscar6
 from oscar_kit.rollout import BatchedBackend, RolloutBackend, TrialBatch, run_secondary
-from oscar_kit.scene import N_PAPER_PLACEMENTS, paper_scenes
+from oscar_kit.scene import Scene, paper_scenes
 from oscar_kit.targets import paper_targets
 from oscar_kit.task import (
     ReachTask,
@@ -77,15 +77,24 @@ class TrialRunner:
         rules: ReachRules | Mode,
         primary: ControllerNetwork | None = None,
         backend: RolloutBackend | None = None,
+        scenes: str = "paper",
     ) -> None:
         self.robot = robot
         primary_rules = rules if isinstance(rules, ReachRules) else ReachRules.primary(rules)
         self.rules = primary_rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
         self.mode = self.rules.mode
         self.primary = primary
-        self.backend = BatchedBackend(robot) if backend is None else backend
+        all_scenes, n_train = run_scenes(scenes)
+        #: The run's scenes: training scenes first, then held-out test scenes (for the paper's
+        #: 12 placements both are the same 12).
+        self.scenes = all_scenes
+        #: Scene indices training and validation trials are drawn from, and test trials.
+        self.train_scenes = range(n_train)
+        self.test_scenes = (
+            range(n_train, len(all_scenes)) if n_train < len(all_scenes) else range(n_train)
+        )
+        self.backend = BatchedBackend(robot, all_scenes) if backend is None else backend
         self._tasks: dict[tuple[int, float], ReachTask] = {}
-        self.scenes = paper_scenes()
         self._world: World | None = None
         self._valid: dict[tuple[int, bytes], bool] = {}
 
@@ -160,6 +169,20 @@ class TrialRunner:
         return self.run_matrices(w_in, w_out, trials, stages.pop())
 
 
+def run_scenes(name: str) -> tuple[tuple[Scene, ...], int]:
+    """The scenes of a run and how many of them are for training: ``"paper"`` (the 12
+    placements, all of them for training and testing, as the paper) or a generated benchmark
+    (:func:`oscar_kit.scene_gen.load_benchmark`: its training scenes, then its held-out test
+    scenes)."""
+    if name == "paper":
+        scenes = tuple(paper_scenes())
+        return scenes, len(scenes)
+    from oscar_kit.scene_gen import load_benchmark
+
+    bench = load_benchmark(name)
+    return (*bench.train, *bench.test), len(bench.train)
+
+
 def sample_trials(
     robot: Oscar6,
     targets: FloatArray,
@@ -178,7 +201,7 @@ def sample_trials(
     fixed: dict[int, FloatArray] = {}
     for i, rng in enumerate(rngs):
         while True:
-            k = int(rng.integers(N_PAPER_PLACEMENTS))
+            k = runner.train_scenes[int(rng.integers(len(runner.train_scenes)))]
             target = targets[int(rng.integers(len(targets)))]
             task = runner.task(k, PRIMARY_STEP_DEG)
             if not runner.valid_target(k, target):
@@ -271,7 +294,9 @@ def draw_and_run(
         key += primary.labels.tobytes().hex() + primary.weights.tobytes().hex()
     if not _WORKER_RUNNER or _WORKER_RUNNER[0][0] != key:
         rules = config.rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
-        _WORKER_RUNNER[:] = [(key, TrialRunner(backend.robot, rules, primary, backend))]
+        _WORKER_RUNNER[:] = [
+            (key, TrialRunner(backend.robot, rules, primary, backend, config.scenes))
+        ]
     runner = _WORKER_RUNNER[0][1]
     trials = training_trials(backend.robot, config, generation, runner, networks)
     return runner.run_matrices(w_in, w_out, trials, config.stage)
@@ -308,7 +333,7 @@ def test_trials(robot: Oscar6, seed: int, runner: TrialRunner) -> TrialSet:
     for i, target in enumerate(test):
         rng = np.random.default_rng([seed, _STREAM_TEST, i])
         while True:
-            k = int(rng.integers(N_PAPER_PLACEMENTS))
+            k = runner.test_scenes[int(rng.integers(len(runner.test_scenes)))]
             task = runner.task(k, PRIMARY_STEP_DEG)
             if task.valid_target(target):
                 break

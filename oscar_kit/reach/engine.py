@@ -532,6 +532,7 @@ class Lockstep:
                     step_limit_deg=self.rules.step_limit_deg,
                     joint_limits=self.rules.joint_limits,
                     max_moves=self.rules.max_moves,
+                    sensors=self.rules.sensors,
                 )
             )
         return out

@@ -16,6 +16,7 @@ from oscar_kit.reach.rules import (
     Outcome,
     ReachRules,
 )
+from oscar_kit.world.layout import PAPER_LAYOUT, SensorLayout
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -41,6 +42,7 @@ class Episode:
         step_limit_deg: The task's step limit [deg].
         joint_limits: The task's joint-limit rule.
         max_moves: The task's move budget.
+        sensors: The sensor layout the controller read.
     """
 
     q: FloatArray
@@ -58,11 +60,14 @@ class Episode:
     step_limit_deg: float = PRIMARY_STEP_DEG
     joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS
     max_moves: int = MAX_MOVES
+    sensors: SensorLayout = PAPER_LAYOUT
 
     @property
     def rules(self) -> ReachRules:
         """The rules the trial ran under."""
-        return ReachRules(self.mode, self.step_limit_deg, self.max_moves, self.joint_limits)
+        return ReachRules(
+            self.mode, self.step_limit_deg, self.max_moves, self.joint_limits, self.sensors
+        )
 
     @property
     def moves(self) -> int:

@@ -15,11 +15,13 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
 
 from oscar_kit.collision import Mode
+from oscar_kit.errors import InvalidArgument
 from oscar_kit.evaluation import Report, protocol_trials, summarize_arrays
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.reach.results import scores
@@ -28,6 +30,7 @@ from oscar_kit.robot import Oscar6
 from oscar_kit.rollout.base import CODE_MAX_MOVES, CODE_STOPPED, RolloutBackend, TrialBatch
 from oscar_kit.rollout.batched import BatchedBackend
 from oscar_kit.rollout.secondary import SecondaryResult, run_secondary
+from oscar_kit.scene import Scene
 
 
 def _two_stage(
@@ -64,20 +67,29 @@ def evaluate_networks(
     targets: npt.ArrayLike | None = None,
     joint_limits: JointLimitRule | None = None,
     rules: ReachRules | None = None,
+    scenes: Sequence[Scene] | None = None,
+    scene_offset: int = 0,
 ) -> Report:
     """The test protocol for a network (or a primary then a secondary) on ``backend``.
 
     ``targets`` [m], shape (n, 3), replaces the 50 test targets (as in
     :func:`~oscar_kit.evaluation.protocol_trials`), e.g. for a validation protocol on training
-    targets. The rules are the primary's recorded ones (:attr:`ControllerNetwork.rules`) unless
-    ``rules`` is given; ``mode``, ``max_moves`` and ``joint_limits`` change single settings.
+    targets. ``scenes`` replaces the 12 paper placements (as in :func:`oscar_kit.evaluate`,
+    the same trials); they are the backend's scenes ``scene_offset`` on. The rules are the
+    primary's recorded ones (:attr:`ControllerNetwork.rules`) unless ``rules`` is given;
+    ``mode``, ``max_moves`` and ``joint_limits`` change single settings.
     """
     rules = replay_rules(primary, rules, mode, None, max_moves, joint_limits)
     started = time.perf_counter()
     robot = Oscar6() if robot is None else robot
-    backend = BatchedBackend(robot) if backend is None else backend
-    trials, skipped = protocol_trials(robot, seed, targets)
+    if backend is None:
+        if scene_offset:
+            raise InvalidArgument("scene_offset needs the backend whose scenes it indexes")
+        backend = BatchedBackend(robot, scenes)
+    trials, skipped = protocol_trials(robot, seed, targets, scenes=scenes)
     batch = TrialBatch.from_trials(trials)
+    if scene_offset:
+        batch = TrialBatch(batch.placement + scene_offset, batch.start_q, batch.target)
     if secondary is None:
         result = backend.run_rules(primary.w_in, primary.w_out, batch, rules)
         codes, moves, score = result.outcome, result.moves, result.score

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from oscar_kit.errors import InvalidArgument
 from oscar_kit.robot import Oscar6
@@ -28,6 +29,7 @@ from oscar_kit.viz._meshcat import Animation, mg
 from oscar_kit.viz.drawing import (
     FloatArray,
     draw_links,
+    layout_ray_pose,
     material,
     pose_links,
     sensor_ray,
@@ -43,6 +45,7 @@ from oscar_kit.viz.style import (
     ArmStyle,
     LegendEntry,
 )
+from oscar_kit.world.layout import SensorLayout
 
 #: Radius of a trail dot [m].
 TRAIL_RADIUS_M = 0.012
@@ -201,6 +204,7 @@ def animate_episode(
     *,
     contacts: Sequence[str] = (),
     sensors: ProximitySensors | None = None,
+    layout_rays: LayoutRays | None = None,
 ) -> None:
     """Animate episode ``ep`` as arm ``arm``, drawn at ``node`` (``root/arms/<arm>``).
 
@@ -218,6 +222,8 @@ def animate_episode(
     _animate_trail(timeline, node["trail"], arm, ep, style, end)
     if sensors is not None:
         _animate_sensors(timeline, arm, ep, sensors, frames)
+    if layout_rays is not None:
+        _animate_layout_rays(timeline, arm, layout_rays, qs, frames)
     if was_refused(ep):
         _animate_refused(timeline, node["blocked"], arm, robot, scene, ep, contacts, end)
 
@@ -252,6 +258,48 @@ def _animate_sensors(
             timeline.at(frame, f"{ray}/beam").set_property("scale", "vector3", [1.0, length, 1.0])
             timeline.at(frame, f"{ray}/tip").set_property("position", "vector3", [0.0, length, 0.0])
             timeline.at(frame, f"{ray}/tip").set_property("visible", "boolean", sees)
+
+
+def _animate_layout_rays(
+    timeline: Timeline,
+    arm: int,
+    rays: LayoutRays,
+    qs: Sequence[FloatArray],
+    frames: Sequence[float],
+) -> None:
+    """The rays of a sensor layout along the arm, re-placed and re-read at every frame."""
+    for frame, q in zip(frames, qs, strict=True):
+        origins, directions, readings = rays.read(q)
+        for i, (o, d, r) in enumerate(zip(origins, directions, readings, strict=True)):
+            path = f"arms/{arm}/layout_rays/{i}"
+            timeline.at(frame, path).set_transform(layout_ray_pose(o, d))
+            length, sees = max(float(r), 1e-4), bool(r < rays.range_m - 1e-9)
+            timeline.at(frame, f"{path}/beam").set_property("scale", "vector3", [1.0, length, 1.0])
+            timeline.at(frame, f"{path}/tip").set_property(
+                "position", "vector3", [0.0, length, 0.0]
+            )
+            timeline.at(frame, f"{path}/tip").set_property("visible", "boolean", sees)
+
+
+class LayoutRays:
+    """The rays of a sensor layout on an arm in one scene: origins, directions and readings
+    [m] of a configuration (the layout's own sensor model, noise-free)."""
+
+    def __init__(self, robot: Oscar6, scene: Scene, layout: SensorLayout) -> None:
+        from oscar_kit.world.model import World
+
+        world = World(robot, [scene], kernel="numpy")
+        self.layout = layout.without_noise()
+        self.range_m = self.layout.range_m
+        self._contacts = world.contacts("full_arm")
+        self._sensors = world.layout_sensors(self.layout)
+
+    def read(self, q: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(origins (S, 3), directions (S, 3), readings (S,))`` [m] at configuration ``q``."""
+        poses = self._contacts.body_poses(np.asarray(q, dtype=np.float64)[None, :])
+        origins, dirs = self._sensors.rays(poses.rotation, poses.translation, poses.half_axis)
+        dist = self._sensors.distances_m(origins, dirs, np.zeros(1, dtype=np.int64))
+        return origins[0], dirs[0], np.minimum(dist[0], self.range_m)
 
 
 def _animate_refused(

@@ -79,7 +79,11 @@ def add_view_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     view.add_argument("--color", default=None, help="colour of the first arm (default: URDF)")
     view.add_argument("--compare-color", default=None, help="colour of the compared arm")
-    view.add_argument("--sensors", action="store_true", help="draw the six sensor rays")
+    view.add_argument(
+        "--sensors",
+        action="store_true",
+        help="draw the sensor rays (the six hand sensors, or a network's sensor layout)",
+    )
     view.add_argument("--collision-geometry", action="store_true", help="draw the collision shapes")
     view.add_argument(
         "--move-duration", type=float, default=0.25, help="seconds per move (default 0.25)"
@@ -218,10 +222,12 @@ def cmd_view(args: argparse.Namespace) -> int:
         )
 
     live = args.html is None
+    first_rules = getattr(episodes[0], "rules", None)
     with MeshcatViewer(
         robot,
         zmq_url=args.zmq_url,
         show_sensors=args.sensors,
+        sensor_layout=None if first_rules is None else first_rules.sensors,
         show_collision=args.collision_geometry,
         quiet=not live,
     ) as viewer:

@@ -288,6 +288,40 @@ def pose_sensors(node: Any, hand: npt.ArrayLike, readings: FloatArray) -> None:
         node[name]["tip"].set_property("visible", sees)
 
 
+def draw_layout_rays(node: Any, count: int) -> None:
+    """Draw ``count`` sensor rays of a layout under ``node`` (``node/<i>``), each of unit
+    length along its local y; :func:`pose_layout_rays` places them."""
+    for i in range(count):
+        ray = node[str(i)]
+        beam = ray["beam"]
+        beam["line"].set_object(
+            mg.Cylinder(1.0, radius=SENSOR_RAY_RADIUS_M),
+            mg.MeshBasicMaterial(color=SENSOR_COLOR),
+        )
+        beam["line"].set_transform(translation([0.0, 0.5, 0.0]))
+        ray["tip"].set_object(
+            mg.Sphere(2 * SENSOR_RAY_RADIUS_M), mg.MeshBasicMaterial(color=CONTACT_COLOR)
+        )
+
+
+def layout_ray_pose(origin: FloatArray, direction: FloatArray) -> FloatArray:
+    """The transform of a layout ray that starts at ``origin`` [m] along ``direction``."""
+    return translation(origin) @ rotation_y_to(np.asarray(direction, dtype=np.float64))
+
+
+def pose_layout_rays(
+    node: Any, origins: FloatArray, directions: FloatArray, readings_m: FloatArray, range_m: float
+) -> None:
+    """Place the rays under ``node`` (from :func:`draw_layout_rays`) as read."""
+    for i, (o, d, r) in enumerate(zip(origins, directions, readings_m, strict=True)):
+        ray = node[str(i)]
+        ray.set_transform(layout_ray_pose(o, d))
+        length = max(float(r), 1e-4)
+        ray["beam"].set_property("scale", [1.0, length, 1.0])
+        ray["tip"].set_transform(translation([0.0, length, 0.0]))
+        ray["tip"].set_property("visible", bool(r < range_m - 1e-9))
+
+
 __all__ = [
     "CONTACT_SCALE",
     "FLOOR_GRID_M",
@@ -296,12 +330,15 @@ __all__ = [
     "TARGET_RADIUS_M",
     "draw_background",
     "draw_floor",
+    "draw_layout_rays",
     "draw_links",
     "draw_obstacles",
     "draw_sensors",
     "draw_target",
+    "layout_ray_pose",
     "material",
     "obstacle_geometry",
+    "pose_layout_rays",
     "pose_links",
     "pose_sensors",
     "rotation_y_to",

@@ -40,6 +40,7 @@ from oscar_kit.task import (
     ReachTask,
     check_joint_limits,
 )
+from oscar_kit.world.layout import get_layout
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -74,6 +75,7 @@ def save_episode(
         "step_limit_deg": float(episode.step_limit_deg),
         "joint_limits": episode.joint_limits,
         "max_moves": int(episode.max_moves),
+        "sensors": episode.sensors.to_dict(),
         "metadata": dict(metadata or {}),
     }
     try:
@@ -174,6 +176,7 @@ def load_episode(path: str | Path, robot: Oscar6 | None = None) -> Episode:
             # Episode files written before the rule was recorded ran under "end".
             joint_limits=check_joint_limits(meta.get("joint_limits", "end")),
             max_moves=int(meta.get("max_moves", MAX_MOVES)),
+            sensors=get_layout(meta.get("sensors")),
         )
     except OscarError:
         raise

@@ -42,6 +42,7 @@ from oscar_kit.viz._meshcat import Animation, meshcat
 # The ``X as X`` imports re-export names defined here before the split into modules.
 from oscar_kit.viz.animation import TRAIL_RADIUS_M as TRAIL_RADIUS_M
 from oscar_kit.viz.animation import (
+    LayoutRays,
     Timeline,
     animate_episode,
     contact_links,
@@ -69,16 +70,19 @@ from oscar_kit.viz.drawing import (
     FloatArray,
     draw_background,
     draw_floor,
+    draw_layout_rays,
     draw_links,
     draw_obstacles,
     draw_sensors,
     draw_target,
+    pose_layout_rays,
     pose_links,
     pose_sensors,
     sensor_model,
 )
 from oscar_kit.viz.server import DEFAULT_TIMEOUT_S, MeshcatConnection, MeshcatServer
 from oscar_kit.viz.style import ArmStyle, LegendEntry, legend_text
+from oscar_kit.world.layout import SensorLayout, get_layout
 
 
 class MeshcatViewer(BaseViewer):
@@ -91,7 +95,10 @@ class MeshcatViewer(BaseViewer):
         zmq_url: Attach to the meshcat server listening there (it is left running on close);
             if omitted, start a server on 127.0.0.1 that :meth:`close` stops.
         prefix: Root path of everything this viewer draws in the meshcat tree.
-        show_sensors: Draw the six sensor rays of the first arm.
+        show_sensors: Draw the sensor rays of the first arm: the paper's six, or those of
+            ``sensor_layout``.
+        sensor_layout: The layout whose rays are drawn (a name or a layout; the paper's six
+            hand sensors if omitted), e.g. an evolved network's ``net.rules.sensors``.
         show_collision: Draw the first arm's collision geometry as translucent shells.
         show_floor: Draw the floor.
         timeout_s: Longest wait for the server to start or answer [s].
@@ -113,12 +120,16 @@ class MeshcatViewer(BaseViewer):
         show_floor: bool = True,
         timeout_s: float = DEFAULT_TIMEOUT_S,
         quiet: bool = False,
+        sensor_layout: SensorLayout | str | None = None,
     ) -> None:
         super().__init__(robot, None)
         if not prefix or "/" in prefix:
             raise InvalidArgument(f"prefix must be a non-empty name without '/', got {prefix!r}")
         self.prefix = prefix
         self.show_sensors = bool(show_sensors)
+        #: The sensor layout whose rays ``show_sensors`` draws (the paper's six by default).
+        self.sensor_layout = get_layout(sensor_layout)
+        self._rays: tuple[int, LayoutRays] | None = None
         self.show_collision = bool(show_collision)
         self.show_floor = bool(show_floor)
         self.quiet = bool(quiet)
@@ -239,9 +250,24 @@ class MeshcatViewer(BaseViewer):
     def _sensor_model(self) -> ProximitySensors:
         return sensor_model(self.scene, self.show_floor)
 
+    def _layout_rays(self) -> LayoutRays | None:
+        """The rays of a layout other than the paper's in the current scene, else ``None``."""
+        if self.sensor_layout.without_noise().is_paper:
+            return None
+        scene = self.scene if self.scene is not None else Scene([], floor=self.show_floor)
+        if self._rays is None or self._rays[0] != id(scene):
+            self._rays = (id(scene), LayoutRays(self.robot, scene, self.sensor_layout))
+        return self._rays[1]
+
     def _set_arm_pose(self, arm: int, q: FloatArray) -> None:
         pose_links(self._node(f"arms/{arm}/links"), self.robot, q)
-        if self.show_sensors and arm == 0:
+        rays = self._layout_rays() if self.show_sensors and arm == 0 else None
+        if rays is not None:
+            origins, dirs, readings = rays.read(q)
+            pose_layout_rays(
+                self._node(f"arms/{arm}/layout_rays"), origins, dirs, readings, rays.range_m
+            )
+        elif self.show_sensors and arm == 0:
             hand = self.robot.hand_position(q)
             readings = self._sensor_model().read_m(hand)
             pose_sensors(self._node(f"arms/{arm}/sensors"), hand, readings)
@@ -269,7 +295,10 @@ class MeshcatViewer(BaseViewer):
             skip_root=arm > 0,
         )
         if self.show_sensors and arm == 0:
-            draw_sensors(node["sensors"])
+            if self.sensor_layout.without_noise().is_paper:
+                draw_sensors(node["sensors"])
+            else:
+                draw_layout_rays(node["layout_rays"], self.sensor_layout.n_sensors)
         self._arms[arm] = style
 
     # ------------------------------------------------------------------ display
@@ -365,7 +394,8 @@ class MeshcatViewer(BaseViewer):
         last = max(e.moves + int(was_refused(e)) for e in eps)
         end = last + hold_s * fps
         timeline = Timeline(self.vis, self.prefix, fps)
-        sensors = self._sensor_model() if self.show_sensors else None
+        rays = self._layout_rays() if self.show_sensors else None
+        sensors = self._sensor_model() if self.show_sensors and rays is None else None
         targets = distinct_targets(eps)
         for i, t in enumerate(targets):
             self.show_target(t, i)
@@ -384,6 +414,7 @@ class MeshcatViewer(BaseViewer):
                 end,
                 contacts=contacts,
                 sensors=sensors if i == 0 else None,
+                layout_rays=rays if i == 0 else None,
             )
 
         self._legend = play_legend(

@@ -247,8 +247,16 @@ ARM_LAYOUT = SensorLayout(
     ),
 )
 
+#: The paper's six hand sensors with twice the range (20 cm): an experiment on how far the
+#: hand must see to avoid what it hits (*beyond the paper*, which fixes 10 cm; ``recipes.md``).
+PAPER_20CM_LAYOUT = SensorLayout("paper_20cm", (SensorSite("hand", "hand"),), range_m=0.20)
+
 #: The shipped layouts by name.
-LAYOUTS: dict[str, SensorLayout] = {"paper": PAPER_LAYOUT, "arm": ARM_LAYOUT}
+LAYOUTS: dict[str, SensorLayout] = {
+    "paper": PAPER_LAYOUT,
+    "arm": ARM_LAYOUT,
+    "paper_20cm": PAPER_20CM_LAYOUT,
+}
 
 
 def get_layout(layout: str | SensorLayout | Mapping[str, Any] | None) -> SensorLayout:
@@ -403,6 +411,7 @@ __all__ = [
     "ACROSS_FOUR",
     "ARM_LAYOUT",
     "LAYOUTS",
+    "PAPER_20CM_LAYOUT",
     "PAPER_LAYOUT",
     "WORLD_SIX",
     "LayoutSensors",

@@ -1,0 +1,77 @@
+"""The whole-arm table: DLS, the planner and evolved networks of two sensor layouts, in full-arm
+mode, on the paper placements and on the held-out scenes of the generated benchmark, with and
+without sensor noise.
+
+The networks are the best of each run of a sweep folder (``oscar-kit sweep ... --out DIR``,
+one variant per layout: ``DIR/<variant>/seed<k>/best.npz``). Each network is evaluated under
+the rules and layout it records; "noisy" adds Gaussian noise of 1 cm and a 5% dropout to its
+layout (seeded). DLS and the planner read no sensors, so noise does not change them; they are
+evaluated once per scene set.
+
+Run: ``python docs/experiments/whole_arm_table.py DIR paper_variant arm_variant`` (about 10
+minutes on one core). Prints one JSON object: per controller and scene set, the mean and
+standard deviation over the networks of % within 10 cm, % collisions and the mean final
+distance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+import oscar_kit as ok
+from baselines import DLSController
+from baselines.planner import PlannerController
+from oscar_kit.scene_gen import load_benchmark
+
+NOISE = {"noise_cm": 1.0, "dropout": 0.05, "seed": 11}
+KEYS = ("pct_within_10cm", "pct_collision", "mean_final_distance_cm")
+
+
+def _summary(reports: list[dict[str, float]]) -> dict[str, object]:
+    out: dict[str, object] = {"n": len(reports), "n_trials": reports[0]["n_trials"]}
+    for key in KEYS:
+        values = np.array([r[key] for r in reports])
+        out[key] = [float(values.mean()), float(values.std(ddof=1)) if len(values) > 1 else 0.0]
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sweep")
+    parser.add_argument("paper_variant")
+    parser.add_argument("arm_variant")
+    args = parser.parse_args()
+    robot = ok.Oscar6()
+    scene_sets = {"paper placements": None, "mixed-v1 test scenes": load_benchmark("mixed-v1").test}
+    planner = PlannerController(robot, seed=0)
+    table: dict[str, dict[str, object]] = {}
+    for where, scenes in scene_sets.items():
+        row: dict[str, object] = {}
+        for name, controller in (("DLS", DLSController(robot)), ("planner", planner)):
+            report = ok.evaluate(controller, mode="full_arm", robot=robot, scenes=scenes)
+            row[name] = _summary([report.to_dict()])
+        for label, variant in (
+            ("SANE, paper layout", args.paper_variant),
+            ("SANE, arm layout", args.arm_variant),
+        ):
+            nets = [
+                ok.ControllerNetwork.load(p)
+                for p in sorted(Path(args.sweep, variant).glob("seed*/best.npz"))
+            ]
+            for noisy in (False, True):
+                reports = []
+                for net in nets:
+                    layout = net.rules.sensors.replace(**NOISE) if noisy else None
+                    report = ok.evaluate(net, robot=robot, scenes=scenes, sensors=layout)
+                    reports.append(report.to_dict())
+                row[label + (", noisy" if noisy else "")] = _summary(reports)
+        table[where] = row
+    print(json.dumps(table, indent=1))
+
+
+if __name__ == "__main__":
+    main()

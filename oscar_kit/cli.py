@@ -298,6 +298,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
             raise InvalidArgument(f"--runs must be a positive integer, got {args.runs}")
         plan = replace(plan, n_runs=args.runs)
+    if args.sensors is not None:
+        from oscar_kit.world.layout import get_layout
+
+        get_layout(args.sensors)  # an unknown layout fails now, before any work
+        plan = replace(plan, overrides={**plan.overrides, "sensors": args.sensors})
     results = reproduce(args.out, plan, progress=not args.json, workers=args.workers)
     if args.json:
         print(json.dumps(results))
@@ -483,6 +488,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--recipes", metavar="LIST", help="e.g. paper,default (the default)")
     rep.add_argument("--modes", metavar="LIST", help="e.g. hand,full_arm (the default)")
     rep.add_argument("--runs", type=int, metavar="N", help="runs per recipe, stage and mode")
+    rep.add_argument(
+        "--sensors", metavar="LAYOUT", help="the networks' sensor layout: paper (default) or arm"
+    )
     rep.add_argument("--json", action="store_true", help="print results.json only")
     rep.set_defaults(func=_cmd_reproduce)
     return parser

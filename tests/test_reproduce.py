@@ -69,3 +69,16 @@ def test_validation_targets_are_training_targets() -> None:
     np.testing.assert_array_equal(targets, ok.paper_targets().train[:100])
     test = ok.paper_targets().test
     assert not np.any(np.all(np.isclose(targets[:, None, :], test[None, :, :]), axis=2))
+
+
+def test_reproduction_with_the_arm_layout(tmp_path) -> None:
+    out = tmp_path / "arm"
+    cmd = [sys.executable, "-m", "oscar_kit.cli", "reproduce", "--quick", "--out", str(out)]
+    flags = ["--sensors", "arm", "--recipes", "paper", "--modes", "full_arm", "--runs", "1"]
+    subprocess.run([*cmd, *flags], capture_output=True, text=True, check=True, timeout=900)
+    for stage in ("primary", "secondary"):
+        net = ok.ControllerNetwork.load(out / "paper" / "full_arm" / f"{stage}_seed0" / "best.npz")
+        assert net.n_inputs == 17 and net.layout.name == "arm" and net.stage == stage
+    assert '"sensors": "arm"' in (out / "report.md").read_text()
+    bad = subprocess.run([*cmd, "--sensors", "everywhere"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "unknown sensor layout 'everywhere'" in bad.stderr

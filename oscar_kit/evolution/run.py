@@ -34,6 +34,7 @@ from oscar_kit.evolution.trials import (
     TrialSet,
     concat_outcomes,
     draw_and_run,
+    run_on_worker,
     run_scenes,
     test_trials,
     training_trials,
@@ -73,6 +74,17 @@ HISTORY_COLUMNS = (
     "wall_time_s",
 )
 _FORMAT_VERSION = 1
+
+
+class _Pending(NamedTuple):
+    """A generation bred and waiting for its champion's test to be recorded."""
+
+    generation: int
+    info: Generation
+    train: Outcomes
+    net: ControllerNetwork
+    tests: Callable[[], tuple[Outcomes, Outcomes | None]]
+    new_state: SANEState
 
 
 @dataclass(frozen=True)
@@ -198,9 +210,8 @@ class EvolutionRun:
         if isinstance(self.backend, SplitBackend):
             # Each worker draws its networks' trials itself (the same trials: each is drawn
             # from its own stream) and runs them; the parent only breeds.
-            chunks = [
-                c for c in np.array_split(np.arange(len(batch)), self.backend.workers) if len(c)
-            ]
+            parts = self.backend.parallelism()
+            chunks = [c for c in np.array_split(np.arange(len(batch)), parts) if len(c)]
             jobs = []
             for c in chunks:
                 start, stop = int(c[0]), int(c[-1]) + 1
@@ -234,17 +245,45 @@ class EvolutionRun:
             return None
         return self.runner.run_matrices(net.w_in, net.w_out, self._validation, net.stage)
 
+    def _start_test(
+        self, net: ControllerNetwork, later: bool
+    ) -> Callable[[], tuple[Outcomes, Outcomes | None]]:
+        """:meth:`test_and_validate` of ``net``, started on a free worker process if ``later``
+        (and one is free), else run now; returns the function that gives its results."""
+        backend = self.backend
+        if later and isinstance(backend, ProcessBackend):
+            trials = self._test_trials()
+            job = (self.config, self.primary, net.w_in, net.w_out, trials, net.stage)
+            handle = backend.submit(run_on_worker, job)
+            if handle is not None:
+                n = len(self._test)
+
+                def results() -> tuple[Outcomes, Outcomes | None]:
+                    out = handle()
+                    if self._validation is None:
+                        return out, None
+                    return _rows(out, slice(0, n)), _rows(out, slice(n, None))
+
+                return results
+        done = self.test_and_validate(net)
+        return lambda: done
+
+    def _test_trials(self) -> TrialSet:
+        """The run's test trials, then its validation trials (if any), as one set."""
+        if self._validation is None:
+            return self._test
+        return TrialSet(
+            np.concatenate([self._test.placement, self._validation.placement]),
+            np.concatenate([self._test.start_q, self._validation.start_q]),
+            np.concatenate([self._test.target, self._validation.target]),
+        )
+
     def test_and_validate(self, net: ControllerNetwork) -> tuple[Outcomes, Outcomes | None]:
         """:meth:`test` and :meth:`validate` as one batch of trials (the same results: every
         trial's result is independent of its batch; one batch costs half the loop overhead)."""
         if self._validation is None:
             return self.test(net), None
-        both = TrialSet(
-            np.concatenate([self._test.placement, self._validation.placement]),
-            np.concatenate([self._test.start_q, self._validation.start_q]),
-            np.concatenate([self._test.target, self._validation.target]),
-        )
-        out = self.runner.run_matrices(net.w_in, net.w_out, both, net.stage)
+        out = self.runner.run_matrices(net.w_in, net.w_out, self._test_trials(), net.stage)
         n = len(self._test)
         return _rows(out, slice(0, n)), _rows(out, slice(n, None))
 
@@ -477,27 +516,41 @@ class EvolutionRun:
         def record(info: Generation) -> None:
             seen["info"] = info
 
-        while state.generation < cfg.generations:
-            g = state.generation
-            # One generation of SANE's own loop: ask, evaluate, tell (seeded by run and
-            # generation); the rest of this body tests, records and checkpoints it.
-            new_state = self.sane.run(evaluate, 1, cfg.seed, state=state, callbacks=[record])
-            info, train = seen["info"], seen["train"]
+        # With worker processes and rollouts whose cost barely shrinks with the batch (the
+        # numpy lock-step loop, e.g. full-arm mode), generation g's champion is tested on a
+        # worker while the next generation trains here, unsplit (the same results: the test
+        # does not feed the breeding). Where a batch's cost is per trial (the fused loop),
+        # the generation is split over the processes instead and tested before the next.
+        pipeline = (
+            isinstance(self.backend, ProcessBackend)
+            and stop_after is None
+            and not self.backend.per_trial_cost(self.runner.rules)
+        )
+        tally = {"evaluations": evaluations, "moves": moves, "done": done_here}
+        kept: dict[str, Any] = {
+            "best": best,
+            "best_generation": best_generation,
+            "best_metrics": best_metrics,
+        }
+
+        def finish(pending: _Pending) -> RunResult | None:
+            """Record a tested generation: history, best so far, checkpoint."""
+            g, info, train, net, tests, new_state = pending
+            tested, validated = tests()
             fitness, champion = info.fitness, info.best_index
-            net = self._network(info.networks, champion)
-            tested, validated = self.test_and_validate(net)
             metrics = _trial_metrics(tested)
             if validated is not None:
                 metrics.update({f"validation_{k}": v for k, v in _trial_metrics(validated).items()})
             key = "mean_distance_cm" if validated is None else "validation_mean_distance_cm"
-            if best is None or metrics[key] < best_metrics[key]:
-                best = replace_network(net, self._metadata(g, metrics))
-                best_generation, best_metrics = g, metrics
-            evaluations += len(train.score) + len(self._test)
-            moves += int(train.moves.sum() + tested.moves.sum())
+            if kept["best"] is None or metrics[key] < kept["best_metrics"][key]:
+                kept["best"] = replace_network(net, self._metadata(g, metrics))
+                kept["best_generation"], kept["best_metrics"] = g, metrics
+            tally["evaluations"] += len(train.score) + len(self._test)
+            tally["moves"] += int(train.moves.sum() + tested.moves.sum())
             if validated is not None:
-                evaluations += len(validated.score)
-                moves += int(validated.moves.sum())
+                tally["evaluations"] += len(validated.score)
+                tally["moves"] += int(validated.moves.sum())
+            best_metrics = kept["best_metrics"]
             row = {
                 "generation": g,
                 "best_train_score": float(fitness[champion]),
@@ -508,33 +561,57 @@ class EvolutionRun:
                 "best_so_far_mean_distance_cm": best_metrics["mean_distance_cm"],
                 "best_so_far_pct_within_10cm": best_metrics["pct_within_10cm"],
                 "best_so_far_pct_collision": best_metrics["pct_collision"],
-                "evaluations": evaluations,
-                "moves": moves,
+                "evaluations": tally["evaluations"],
+                "moves": tally["moves"],
                 "wall_time_s": time.perf_counter() - started,
             }
             history.append(row)
-            state = new_state
-            self._progress = _Progress(state, list(history), best, best_generation, best_metrics)
+            self._progress = _Progress(
+                new_state, list(history), kept["best"], kept["best_generation"], best_metrics
+            )
             for callback in callbacks:
                 callback(row)
             if bar is not None:
                 bar.set_postfix(best_cm=f"{best_metrics['mean_distance_cm']:.1f}", refresh=False)
                 bar.update(1)
-            done_here += 1
-            last = state.generation == cfg.generations
-            if (
-                last
-                or state.generation % cfg.checkpoint_every == 0
-                or (stop_after and done_here >= stop_after)
-            ):
+            tally["done"] += 1
+            last = new_state.generation == cfg.generations
+            stopping = stop_after is not None and tally["done"] >= stop_after
+            if last or new_state.generation % cfg.checkpoint_every == 0 or stopping:
                 self._save_checkpoint(self._progress, time.perf_counter() - started)
                 self._write_history(history)
-            if stop_after is not None and done_here >= stop_after and not last:
+            if stopping and not last:
                 if bar is not None:
                     bar.close()
-                if best is None:
+                if kept["best"] is None:
                     raise InvalidArgument("the run has no generations to report")
-                return RunResult(self.out_dir, history, best, best_generation, None, state)
+                return RunResult(
+                    self.out_dir, history, kept["best"], kept["best_generation"], None, new_state
+                )
+            return None
+
+        pending: _Pending | None = None
+        while state.generation < cfg.generations:
+            g = state.generation
+            # One generation of SANE's own loop: ask, evaluate, tell (seeded by run and
+            # generation); the champion's test is then started, and recorded in finish().
+            new_state = self.sane.run(evaluate, 1, cfg.seed, state=state, callbacks=[record])
+            info, train = seen["info"], seen["train"]
+            net = self._network(info.networks, info.best_index)
+            if pending is not None:
+                finish(pending)
+                pending = None
+            later = pipeline and new_state.generation < cfg.generations
+            pending = _Pending(g, info, train, net, self._start_test(net, later), new_state)
+            state = new_state
+            if not pipeline:
+                stopped = finish(pending)
+                pending = None
+                if stopped is not None:
+                    return stopped
+        if pending is not None:
+            finish(pending)
+        best, best_generation = kept["best"], kept["best_generation"]
         if bar is not None:
             bar.close()
         if best is None:

@@ -287,6 +287,29 @@ def draw_and_run(
     """A worker's share of a generation: draw the training trials of ``networks`` (start,
     stop) and run their networks (``w_in``/``w_out``, one row per trial) on them, with the
     worker's back-end (:meth:`oscar_kit.rollout.parallel.SplitBackend.call`)."""
+    runner = _worker_runner(backend, config, primary)
+    trials = training_trials(backend.robot, config, generation, runner, networks)
+    return runner.run_matrices(w_in, w_out, trials, config.stage)
+
+
+def run_on_worker(
+    backend: BatchedBackend,
+    config: EvolutionConfig,
+    primary: ControllerNetwork | None,
+    w_in: FloatArray,
+    w_out: FloatArray,
+    trials: TrialSet,
+    stage: str,
+) -> Outcomes:
+    """A network on given trials, on a worker (a generation's test, run while the next
+    generation trains)."""
+    return _worker_runner(backend, config, primary).run_matrices(w_in, w_out, trials, stage)
+
+
+def _worker_runner(
+    backend: BatchedBackend, config: EvolutionConfig, primary: ControllerNetwork | None
+) -> TrialRunner:
+    """The worker's trial runner for a run (kept while the worker serves that run)."""
     import json
 
     key = json.dumps(config.to_dict(), sort_keys=True)
@@ -297,9 +320,7 @@ def draw_and_run(
         _WORKER_RUNNER[:] = [
             (key, TrialRunner(backend.robot, rules, primary, backend, config.scenes))
         ]
-    runner = _WORKER_RUNNER[0][1]
-    trials = training_trials(backend.robot, config, generation, runner, networks)
-    return runner.run_matrices(w_in, w_out, trials, config.stage)
+    return _WORKER_RUNNER[0][1]
 
 
 def concat_outcomes(parts: Sequence[Outcomes]) -> Outcomes:

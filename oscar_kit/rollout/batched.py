@@ -125,6 +125,14 @@ class BatchedBackend(RolloutBackend):
         self.kinematics = self.world.kinematics
         self.sensors = self.world.sensors
 
+    def per_trial_cost(self, rules: ReachRules) -> bool:
+        """Whether a batch's cost under ``rules`` grows with its trials (the fused compiled
+        loop, trial by trial) rather than staying nearly flat (the numpy lock-step loop,
+        whose cost is mostly per move of the whole batch): splitting a batch pays only then."""
+        if not self.fused or not rules.sensors.is_paper:
+            return False
+        return self.world.kernel(rules.mode) is not None
+
     def tools(self, mode: Mode) -> tuple[BatchContacts, MoveChecker]:
         """The (cached) contact queries and move checker of a mode."""
         mover = self.world.motion(mode)

@@ -124,6 +124,10 @@ class SplitBackend(RolloutBackend):
     def _map(self, jobs: list[tuple[Any, ...]]) -> list[BatchResult]:
         return self.call(_run_job, jobs)
 
+    def parallelism(self) -> int:
+        """How many jobs :meth:`call` can run at once now (split a batch in as many)."""
+        return self.workers
+
     def run_rules(
         self, w_in: npt.ArrayLike, w_out: npt.ArrayLike, trials: TrialBatch, rules: ReachRules
     ) -> BatchResult:
@@ -162,6 +166,8 @@ class _Worker:
         self.process.start()
         child.close()
         self.ready = False
+        #: Whether a job sent with :meth:`ProcessBackend.submit` is still out.
+        self.busy = False
 
     def is_ready(self, timeout_s: float = 0.0) -> bool:
         """Whether the process has started (waiting at most ``timeout_s`` for it)."""
@@ -239,6 +245,14 @@ class ProcessBackend(SplitBackend):
             return self._local.run_rules(w_in, w_out, trials, rules)
         return super().run_rules(w_in, w_out, trials, rules)
 
+    def per_trial_cost(self, rules: ReachRules) -> bool:
+        """:meth:`BatchedBackend.per_trial_cost` of this process's back-end."""
+        return self._local.per_trial_cost(rules)
+
+    def parallelism(self) -> int:
+        """This process and the workers that have started and are not busy."""
+        return 1 + sum(1 for w in self._workers if not w.busy and w.is_ready())
+
     def wait_until_started(self, timeout_s: float = 120.0) -> None:
         """Block until every worker process has started (they start in the background and
         are used as they come; benchmarks and tests wait).
@@ -261,7 +275,7 @@ class ProcessBackend(SplitBackend):
         while todo:
             busy = []
             for worker in self._workers:
-                if len(todo) > 1 and worker.is_ready():
+                if len(todo) > 1 and not worker.busy and worker.is_ready():
                     i = todo.pop(0)
                     worker.send(function, jobs[i])
                     busy.append((i, worker))
@@ -282,9 +296,33 @@ class ProcessBackend(SplitBackend):
                 raise failure
         return out
 
+    def submit(
+        self, function: Callable[..., Any], job: tuple[Any, ...]
+    ) -> Callable[[], Any] | None:
+        """Start ``function(worker_backend, *job)`` on a free, started worker and return the
+        function that waits for its result; ``None`` if no worker is free (run it here then).
+        Until its result is taken, that worker is left out of :meth:`call`."""
+        worker = next((w for w in self._workers if not w.busy and w.is_ready()), None)
+        if worker is None:
+            return None
+        worker.send(function, job)
+        worker.busy = True
+
+        def result() -> Any:
+            try:
+                return worker.result()
+            finally:
+                worker.busy = False
+
+        return result
+
     def close(self) -> None:
         """Stop the worker processes."""
         for worker in self._workers:
+            if worker.busy:  # an answer nobody will take
+                with contextlib.suppress(Exception):
+                    worker.result()
+                worker.busy = False
             worker.stop()
         self._workers = []
 

@@ -21,6 +21,7 @@ from oscar_kit.evolution import EvolutionConfig, EvolutionRun
 from oscar_kit.reach.rules import ReachRules
 from oscar_kit.sane import SANEParams
 from oscar_kit.scene_gen import load_benchmark
+from oscar_kit.viz import MeshcatViewer
 from oscar_kit.world.layout import LAYOUTS
 
 robot = ok.Oscar6()
@@ -94,8 +95,6 @@ for name, controller in controllers.items():
 # One trial, the three arms in one scene; the page is self-contained.
 
 # %%
-from oscar_kit.viz import MeshcatViewer  # noqa: E402
-
 page = out / "three_controllers.html"
 with MeshcatViewer(robot, scene, quiet=True) as viewer:
     viewer.play(

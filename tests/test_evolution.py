@@ -206,6 +206,16 @@ def test_fitness_rules(robot, tmp_path) -> None:
     np.testing.assert_allclose(run.fitness(outcomes), expected, rtol=1e-12)
     paper = EvolutionRun(_config(trials_per_network=2), tmp_path / "p", robot=robot, progress=False)
     np.testing.assert_allclose(paper.fitness(outcomes), [0.7, -0.5])
+    # A collision voids the trial's progress (the collided trial, 0.5, counts 0).
+    voids = EvolutionRun(
+        _config(trials_per_network=2, collision_voids=True),
+        tmp_path / "v",
+        robot=robot,
+        progress=False,
+    )
+    np.testing.assert_allclose(voids.fitness(outcomes), [0.45, -0.5])
+    with pytest.raises(InvalidArgument, match="collision_voids"):
+        _config(collision_voids=1)
     with pytest.raises(UnknownName, match="fitness rule"):
         _config(fitness="distance")
     with pytest.raises(InvalidArgument, match="collision_penalty"):

@@ -50,6 +50,7 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "sensor_noise_cm": 0.0,
     "sensor_dropout": 0.0,
     "scenes": "paper",
+    "collision_voids": False,
 }
 
 
@@ -103,6 +104,10 @@ class EvolutionConfig:
         sensor_noise_cm: Gaussian noise on every reading [cm] (*beyond the paper*; 0: none).
         sensor_dropout: Probability that a reading is missed and reads the range (*beyond the
             paper*; 0: none).
+        collision_voids: A training trial that ends in a collision counts no progress: its
+            fitness value is at most 0, as if the arm had not moved (*beyond the paper*, whose
+            collided trial keeps the progress made before the hit; a penalty with no free
+            constant).
         scenes: Where trials happen: ``"paper"`` (the 12 placements, one box each) or a
             generated benchmark (``"mixed-v1"``, :mod:`oscar_kit.scene_gen`: training and
             validation trials in its training scenes, the per-generation test and the final
@@ -134,6 +139,7 @@ class EvolutionConfig:
     sensor_noise_cm: float = 0.0
     sensor_dropout: float = 0.0
     scenes: str = "paper"
+    collision_voids: bool = False
 
     def __post_init__(self) -> None:
         if self.stage not in STAGES:
@@ -157,6 +163,10 @@ class EvolutionConfig:
                 f"common_trials must be True or False, got {self.common_trials!r}"
             )
         check_choice("select_on rule", self.select_on, SELECT_ON)
+        if not isinstance(self.collision_voids, bool):
+            raise InvalidArgument(
+                f"collision_voids must be True or False, got {self.collision_voids!r}"
+            )
         check_choice("fitness rule", self.fitness, FITNESS_RULES)
         penalty = self.collision_penalty
         if isinstance(penalty, bool) or not isinstance(penalty, int | float):

@@ -223,14 +223,17 @@ class EvolutionRun:
 
     def fitness(self, train: Outcomes) -> FloatArray:
         """Each network's fitness: the mean over its training trials of the ``fitness`` rule's
-        value (the paper's score by default), less ``collision_penalty`` per collision."""
+        value (the paper's score by default), at most 0 for a collision under
+        ``collision_voids``, less ``collision_penalty`` per collision."""
         cfg = self.config
         score = train.score
         if cfg.fitness == "log_distance":
             eps = LOG_DISTANCE_EPS_CM
             score = np.log((train.start_distance_cm + eps) / (train.final_distance_cm + eps))
+        collided = train.outcome == OUTCOMES.index("collision")
+        if cfg.collision_voids:
+            score = np.where(collided, np.minimum(score, 0.0), score)
         if cfg.collision_penalty:
-            collided = train.outcome == OUTCOMES.index("collision")
             score = score - cfg.collision_penalty * collided
         return score.reshape(-1, cfg.trials_per_network).mean(axis=1)
 

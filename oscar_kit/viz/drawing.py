@@ -262,15 +262,20 @@ def draw_sensors(node: Any) -> None:
     for name, direction in zip(SENSOR_NAMES, SENSOR_DIRECTIONS, strict=True):
         ray = node[name]
         ray.set_transform(translation(HAND_RADIUS_M * direction) @ rotation_y_to(direction))
-        beam = ray["beam"]
-        beam["line"].set_object(
-            mg.Cylinder(1.0, radius=SENSOR_RAY_RADIUS_M),
-            mg.MeshBasicMaterial(color=SENSOR_COLOR),
-        )
-        beam["line"].set_transform(translation([0.0, 0.5, 0.0]))
-        ray["tip"].set_object(
-            mg.Sphere(2 * SENSOR_RAY_RADIUS_M), mg.MeshBasicMaterial(color=CONTACT_COLOR)
-        )
+        _draw_ray(ray)
+
+
+def _draw_ray(ray: Any) -> None:
+    """A unit-length beam along the local y of ``ray``, and its tip (a red dot)."""
+    beam = ray["beam"]
+    beam["line"].set_object(
+        mg.Cylinder(1.0, radius=SENSOR_RAY_RADIUS_M),
+        mg.MeshBasicMaterial(color=SENSOR_COLOR),
+    )
+    beam["line"].set_transform(translation([0.0, 0.5, 0.0]))
+    ray["tip"].set_object(
+        mg.Sphere(2 * SENSOR_RAY_RADIUS_M), mg.MeshBasicMaterial(color=CONTACT_COLOR)
+    )
 
 
 def sensor_ray(reading: float) -> tuple[float, bool]:
@@ -292,16 +297,7 @@ def draw_layout_rays(node: Any, count: int) -> None:
     """Draw ``count`` sensor rays of a layout under ``node`` (``node/<i>``), each of unit
     length along its local y; :func:`pose_layout_rays` places them."""
     for i in range(count):
-        ray = node[str(i)]
-        beam = ray["beam"]
-        beam["line"].set_object(
-            mg.Cylinder(1.0, radius=SENSOR_RAY_RADIUS_M),
-            mg.MeshBasicMaterial(color=SENSOR_COLOR),
-        )
-        beam["line"].set_transform(translation([0.0, 0.5, 0.0]))
-        ray["tip"].set_object(
-            mg.Sphere(2 * SENSOR_RAY_RADIUS_M), mg.MeshBasicMaterial(color=CONTACT_COLOR)
-        )
+        _draw_ray(node[str(i)])
 
 
 def layout_ray_pose(origin: FloatArray, direction: FloatArray) -> FloatArray:

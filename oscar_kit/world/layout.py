@@ -38,6 +38,7 @@ from oscar_kit.world.sensors import (
     SceneBoxes,
     ray_mesh_distance,
     scene_groups,
+    slab_distances,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -362,17 +363,13 @@ class LayoutSensors:
             for j in range(bx.n_boxes):
                 if bx.index[sc, j] < 0:
                     continue
-                rot, half = bx.rotation[sc, j], bx.half[sc, j]
+                rot = bx.rotation[sc, j]
                 lo = (o - bx.center[sc, j]) @ rot  # (m, S, 3) in the box frame
                 ld = d @ rot
                 parallel = np.abs(ld) < 1e-15
                 safe = np.where(parallel, 1.0, ld)
-                t1, t2 = (-half - lo) / safe, (half - lo) / safe
-                t_lo = np.where(parallel, -np.inf, np.minimum(t1, t2)).max(axis=-1)
-                t_hi = np.where(parallel, np.inf, np.maximum(t1, t2)).min(axis=-1)
-                outside = (parallel & (np.abs(lo) > half)).any(axis=-1)
-                hit = (t_lo <= t_hi) & (t_hi >= 0.0) & ~outside
-                best[rows] = np.minimum(best[rows], np.where(hit, np.maximum(t_lo, 0.0), np.inf))
+                dist = slab_distances(lo, parallel, safe, bx.half[sc, j])
+                best[rows] = np.minimum(best[rows], dist)
             if self._has_mesh[sc]:
                 flat_o, flat_d = o.reshape(-1, 3), d.reshape(-1, 3)
                 for _, obstacle in bx.meshes[sc]:

@@ -130,6 +130,28 @@ def scene_groups(scene: IntArray) -> list[tuple[int, slice | IntArray]]:
     return [(int(s), np.flatnonzero(scene == s)) for s in np.unique(scene)]
 
 
+def slab_distances(
+    local_o: FloatArray, parallel: npt.NDArray[np.bool_], safe_d: FloatArray, half: FloatArray
+) -> FloatArray:
+    """Distance along rays to boxes by the slab test, in each box's frame; ``inf`` on a miss.
+
+    Args:
+        local_o: Ray origins in the box frame, (..., 3) [m].
+        parallel: Whether the ray is parallel to each box axis, (..., 3).
+        safe_d: Ray directions in the box frame, 1.0 where parallel, (..., 3).
+        half: Half edge lengths, broadcastable to (..., 3) [m].
+    """
+    t1 = (-half - local_o) / safe_d
+    t2 = (half - local_o) / safe_d
+    t_lo = np.where(parallel, -np.inf, np.minimum(t1, t2))
+    t_hi = np.where(parallel, np.inf, np.maximum(t1, t2))
+    outside_slab = parallel & (np.abs(local_o) > half)
+    t_near = max3(t_lo)
+    t_far = min3(t_hi)
+    hit = (t_near <= t_far) & (t_far >= 0.0) & ~any3(outside_slab)
+    return np.where(hit, np.maximum(t_near, 0.0), np.inf)
+
+
 class BatchSensors:
     """Proximity sensors of many hands, each hand in one of a fixed list of scenes.
 
@@ -194,16 +216,7 @@ class BatchSensors:
             for j in range(b.n_boxes):
                 d = (o - b.center[s, j]).reshape(-1, 3)
                 local_o[rows, j] = (d @ b.rotation[s, j]).reshape(-1, 6, 3)
-        half = b.half[scene][:, :, None, :]
-        t1 = (-half - local_o) / safe_d
-        t2 = (half - local_o) / safe_d
-        t_lo = np.where(parallel, -np.inf, np.minimum(t1, t2))
-        t_hi = np.where(parallel, np.inf, np.maximum(t1, t2))
-        outside_slab = parallel & (np.abs(local_o) > half)
-        t_near = max3(t_lo)
-        t_far = min3(t_hi)
-        hit = (t_near <= t_far) & (t_far >= 0.0) & ~any3(outside_slab)
-        dist = np.where(hit, np.maximum(t_near, 0.0), np.inf)
+        dist = slab_distances(local_o, parallel, safe_d, b.half[scene][:, :, None, :])
         for j in range(b.n_boxes):
             best = np.minimum(best, dist[:, j])
         if self._any_mesh and some(self._has_mesh[scene]):
@@ -229,4 +242,5 @@ __all__ = [
     "SceneBoxes",
     "ray_mesh_distance",
     "scene_groups",
+    "slab_distances",
 ]

@@ -24,7 +24,7 @@ from oscar_kit.errors import InvalidArgument, InvalidPlacement, check_seed
 from oscar_kit.reach.rules import ReachRules, check_sensors, replay_rules
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import N_PAPER_PLACEMENTS, Scene, paper_scene
-from oscar_kit.targets import paper_targets
+from oscar_kit.targets import check_targets, paper_targets
 from oscar_kit.task import (
     DEFAULT_JOINT_LIMITS,
     OUTCOMES,
@@ -152,6 +152,7 @@ def protocol_trials(
         if not np.all(np.isfinite(test)):
             bad = int(np.flatnonzero(~np.isfinite(test).all(axis=1))[0])
             raise InvalidArgument(f"targets must be finite [m]; row {bad} is {test[bad].tolist()}")
+        check_targets(test, "targets")
     if scenes is None:
         ks = _placements(placements)
         scene_list = [paper_scene(k) for k in ks]

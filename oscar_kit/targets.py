@@ -67,6 +67,24 @@ class Targets:
         return self.positions[self.n_train :]
 
 
+#: Farthest a target may be from the base [m]: the arm reaches 1.2 m; beyond a kilometre the
+#: squared distances of the obstacle and score computations would overflow for no purpose.
+MAX_TARGET_DISTANCE_M = 1000.0
+
+
+def check_targets(targets: npt.NDArray[np.float64], label: str = "target") -> None:
+    """Raise :class:`InvalidArgument` unless every target (..., 3) [m] is finite and within
+    :data:`MAX_TARGET_DISTANCE_M` of the base on every axis."""
+    arr = np.asarray(targets, dtype=np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise InvalidArgument(f"{label} must be finite [m], got {arr.tolist()}")
+    if np.any(np.abs(arr) > MAX_TARGET_DISTANCE_M):
+        raise InvalidArgument(
+            f"{label} must lie within {MAX_TARGET_DISTANCE_M:g} m of the base on every axis "
+            f"(the arm reaches about 1.2 m), got {arr.tolist()}"
+        )
+
+
 def in_reach_space(hand: FloatArray) -> bool:
     """Whether a hand position [m] satisfies the height, radius and 180° sector rules."""
     radius = math.hypot(hand[0], hand[1])
@@ -157,6 +175,7 @@ def paper_targets() -> Targets:
 
 __all__ = [
     "MAX_HEIGHT_M",
+    "MAX_TARGET_DISTANCE_M",
     "MIN_HEIGHT_M",
     "MIN_RADIUS_M",
     "N_TARGETS",
@@ -164,6 +183,7 @@ __all__ = [
     "REACH_JOINT1_RAD",
     "TARGET_SEED",
     "Targets",
+    "check_targets",
     "generate_targets",
     "in_reach_space",
     "load_targets",

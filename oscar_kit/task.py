@@ -68,7 +68,7 @@ from oscar_kit.reach.starts import (
 )
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import Scene
-from oscar_kit.targets import in_reach_space
+from oscar_kit.targets import check_targets, in_reach_space
 from oscar_kit.world.model import KernelChoice, World
 from oscar_kit.world.motion import ALLOWED, SUBSTEP_M, apply_moves
 
@@ -201,6 +201,7 @@ class ReachTask:
         t = as_float_array(target, "target [m]")
         if t.shape != (3,) or not np.all(np.isfinite(t)):
             raise InvalidArgument(f"target must be 3 finite numbers [m], got {target!r}")
+        check_targets(t)
         check_starts(self.world, self.rules, q[None, :], _SCENE0)
         return q.copy(), t
 
@@ -225,6 +226,7 @@ class ReachTask:
         target_m = as_float_array(target, "target [m]")
         if target_m.shape != (3,) or not np.all(np.isfinite(target_m)):
             raise InvalidArgument(f"target must be 3 finite numbers [m], got {target!r}")
+        check_targets(target_m)
         trial = Lockstep(
             self.world, self.rules, q[None, :], target_m[None, :], _SCENE0, record=True
         )

@@ -223,3 +223,12 @@ def test_report_example_counts() -> None:
 
 def test_paths_exist() -> None:
     assert Path(ok.Oscar6().urdf_path).is_file()
+
+
+def test_absurdly_far_targets_are_refused_in_one_clear_error(world) -> None:
+    """Found by the property test above: a target 1e154 m away overflowed the distance."""
+    far = [[0.0, 0.0, 1.3407807929942597e154]]
+    with pytest.raises(ok.OscarError, match="within 1000 m of the base"):
+        ok.evaluate(lambda obs: ok.Action.halt(), mode="hand", targets=far, robot=world["robot"])
+    with pytest.raises(ok.OscarError, match="within 1000 m of the base"):
+        world["task"].rollout(lambda obs: ok.Action.halt(), world["robot"].neutral(), far[0])

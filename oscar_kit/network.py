@@ -93,6 +93,18 @@ def decode_neurons(
     return np.ascontiguousarray(w_in), np.ascontiguousarray(w_out)
 
 
+def network_digest(net: ControllerNetwork) -> str:
+    """A SHA-256 digest of a network's genes, stage and scales (what it computes), e.g. to
+    tell whether the primary a secondary was evolved after is still the same."""
+    import hashlib
+
+    h = hashlib.sha256()
+    h.update(net.labels.astype(np.int64).tobytes())
+    h.update(net.weights.astype(np.float64).tobytes())
+    h.update(f"{net.stage}:{net.input_scale!r}:{net.output_scale!r}".encode())
+    return h.hexdigest()
+
+
 def check_scale(name: str, value: object) -> float:
     """A valid weight scale (a finite number > 0), as a float."""
     if isinstance(value, bool) or not isinstance(value, int | float | np.floating):

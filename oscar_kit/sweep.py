@@ -149,13 +149,16 @@ def _run_or_read(spec: RunSpec) -> dict[str, Any]:
     if report_path.is_file() and (out / "history.json").is_file():
         history = json.loads((out / "history.json").read_text())
         saved = json.loads((out / "config.json").read_text())
-        if spec.config.same_run(saved) and len(history) == spec.config.generations:
+        same = spec.config.same_run(saved) and spec.config.same_polish(saved)
+        if same and len(history) == spec.config.generations and _same_primary(spec):
             return _row(spec, history, json.loads(report_path.read_text()))
     command = spec.command or f"oscar-kit sweep (variant {spec.variant}, seed {spec.seed})"
     run = EvolutionRun(spec.config, out, progress=False, command=command)
     # The sweep owns its run folders: a run is resumed from its checkpoint, or, if it left
     # none (killed before its first), started afresh over what it left.
-    resume = (out / CHECKPOINT).is_file()
+    resume = (out / CHECKPOINT).is_file() and _same_primary(spec)
+    # Its best network is about to change (e.g. a polish added to a finished run).
+    (out / "validation.json").unlink(missing_ok=True)
     result = run.run(resume=resume, overwrite=not resume)
     if result.final_report is None:
         raise InvalidArgument(f"run {out} produced no final report")
@@ -174,11 +177,50 @@ def _row(spec: RunSpec, history: list[dict[str, float]], report: dict[str, Any])
             "generations_to_10cm": "" if to10 is None else to10,
             "best_so_far_at_100_cm": at100,
             "best_so_far_final_cm": history[-1]["best_so_far_mean_distance_cm"],
-            "trials_used": int(history[-1]["evaluations"]),
-            "wall_time_s": float(history[-1]["wall_time_s"]),
+            "trials_used": int(history[-1]["evaluations"]) + polish_trials_used(spec.config),
+            "wall_time_s": float(history[-1]["wall_time_s"]) + _polish_wall(spec.out_dir),
         }
     )
     return {"row": row, "history": history}
+
+
+def _same_primary(spec: RunSpec) -> bool:
+    """Whether a secondary run's folder was evolved after the primary its settings name now
+    (a re-run primary, e.g. one polished since, makes its secondary stale)."""
+    if spec.config.stage != "secondary" or spec.config.primary_path is None:
+        return True
+    from oscar_kit.files import read_npz, read_npz_meta
+    from oscar_kit.network import ControllerNetwork, network_digest
+
+    path = spec.out_dir / CHECKPOINT
+    if not path.is_file():
+        return False
+    try:
+        saved = read_npz_meta(read_npz(path, "checkpoint"), path, "checkpoint")
+    except FileFormatError:
+        return False
+    primary = ControllerNetwork.load(spec.config.primary_path)
+    return bool(saved.get("primary_digest") == network_digest(primary))
+
+
+def polish_trials_used(config: EvolutionConfig) -> int:
+    """Trials a run's polish stage makes: its candidates' training trials and the selection
+    trials (the start network, then every ``polish_select_every`` generations and the last)."""
+    g = config.polish_generations
+    if not g:
+        return 0
+    points = 1 + -(-g // config.polish_select_every)
+    return g * config.polish_popsize * config.polish_trials + points * config.polish_select_trials
+
+
+def _polish_wall(out: Path) -> float:
+    """The polish stage's wall time [s] (0 without one)."""
+    path = out / "polish_history.csv"
+    if not path.is_file():
+        return 0.0
+    with path.open() as fh:
+        rows = list(csv.DictReader(fh))
+    return float(rows[-1]["wall_time_s"]) if rows else 0.0
 
 
 def _validation(spec: RunSpec) -> dict[str, float]:

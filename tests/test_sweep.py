@@ -155,3 +155,44 @@ def test_sweep_on_ray_equals_one_process(tmp_path) -> None:
     gives the rows of the same sweep run in one process."""
     result = run_ray_script(_RAY_SWEEP_CHILD, tmp_path, str(tmp_path))
     assert result["same"] and result["down"]
+
+
+def test_a_polish_added_later_resumes_and_a_stale_secondary_is_rerun(tmp_path) -> None:
+    from oscar_kit.network import ControllerNetwork, network_digest
+    from oscar_kit.sweep import RunSpec, run_specs
+
+    def primary(**extra: object) -> RunSpec:
+        cfg = config_from_dict({**TINY, "seed": 1, **extra})
+        return RunSpec("p", 1, cfg, tmp_path / "primary")
+
+    def secondary() -> RunSpec:
+        cfg = config_from_dict(
+            {**TINY, "seed": 1, "stage": "secondary", "primary_path": str(primary_npz)}
+        )
+        return RunSpec("s", 1, cfg, tmp_path / "secondary")
+
+    primary_npz = tmp_path / "primary" / "best.npz"
+    first = run_specs([primary()], workers=1, progress=False)[0]
+    before = ControllerNetwork.load(primary_npz)
+    sec = run_specs([secondary()], workers=1, progress=False)[0]
+    seen = ControllerNetwork.load(tmp_path / "secondary" / "best.npz")
+    assert seen.metadata["primary_digest"] == network_digest(before)
+    # The same settings: both read back, nothing re-run.
+    assert run_specs([secondary()], workers=1, progress=False)[0]["row"] == sec["row"]
+    polish = {
+        "polish_generations": 3,
+        "polish_trials": 4,
+        "polish_popsize": 4,
+        "polish_select_trials": 10,
+        "polish_select_every": 1,
+    }
+    again = run_specs([primary(**polish)], workers=1, progress=False)[0]
+    assert again["history"] == first["history"]  # the SANE generations were resumed, not re-run
+    assert (tmp_path / "primary" / "polish_history.csv").is_file()
+    after = ControllerNetwork.load(primary_npz)
+    assert "polish" in after.metadata
+    assert network_digest(after) != network_digest(before)
+    assert again["row"]["trials_used"] > first["row"]["trials_used"]
+    run_specs([secondary()], workers=1, progress=False)
+    rerun = ControllerNetwork.load(tmp_path / "secondary" / "best.npz")
+    assert rerun.metadata["primary_digest"] == network_digest(after)

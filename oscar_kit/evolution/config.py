@@ -36,6 +36,15 @@ FITNESS_RULES: tuple[FitnessRule, ...] = ("score", "log_distance")
 #: The distance added to both ends of the log-distance fitness [cm].
 LOG_DISTANCE_EPS_CM = 1.0
 SELECT_ON: tuple[SelectOn, ...] = ("test", "validation")
+#: The polish stage's settings (:mod:`oscar_kit.evolution.polish`).
+POLISH_KNOBS = (
+    "polish_generations",
+    "polish_trials",
+    "polish_popsize",
+    "polish_sigma",
+    "polish_select_trials",
+    "polish_select_every",
+)
 _LEGACY_DEFAULTS: dict[str, Any] = {
     "joint_limits": "end",
     "input_scale": 1.0,
@@ -51,7 +60,20 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "sensor_dropout": 0.0,
     "scenes": "paper",
     "collision_voids": False,
+    "polish_generations": 0,
+    "polish_trials": 200,
+    "polish_popsize": 32,
+    "polish_sigma": 0.3,
+    "polish_select_trials": 500,
+    "polish_select_every": 10,
 }
+
+
+def _check_integer(name: str, value: object, minimum: int) -> None:
+    """Refuse a setting that is not an integer >= ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        what = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
+        raise InvalidArgument(f"{name} must be {what}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -113,6 +135,18 @@ class EvolutionConfig:
             validation trials in its training scenes, the per-generation test and the final
             protocol in its held-out test scenes; *beyond the paper*, its §6 "less regular
             obstacles").
+        polish_generations: After the last SANE generation, polish the overall best network's
+            gene weights (connections fixed) for this many CMA-ES generations
+            (:mod:`oscar_kit.evolution.polish`; *beyond the paper*; 0: no polish).
+        polish_trials: Common training trials per CMA-ES generation (all candidates share
+            them; drawn afresh each generation).
+        polish_popsize: CMA-ES candidates per generation.
+        polish_sigma: CMA-ES's initial step size, in gene-weight units (SANE's mutations add
+            N(0, 1)).
+        polish_select_trials: The fixed selection trials (training targets) the polish keeps
+            its best network by.
+        polish_select_every: Score the search's mean on the selection trials (and checkpoint)
+            every this many generations.
     """
 
     stage: str = "primary"
@@ -140,6 +174,12 @@ class EvolutionConfig:
     sensor_dropout: float = 0.0
     scenes: str = "paper"
     collision_voids: bool = False
+    polish_generations: int = 0
+    polish_trials: int = 200
+    polish_popsize: int = 32
+    polish_sigma: float = 0.3
+    polish_select_trials: int = 500
+    polish_select_every: int = 10
 
     def __post_init__(self) -> None:
         if self.stage not in STAGES:
@@ -149,13 +189,18 @@ class EvolutionConfig:
         check_seed(self.seed)
         if self.stage == "secondary" and self.primary_path is None:
             raise InvalidArgument("the secondary stage needs primary_path (a primary network .npz)")
-        for name in ("generations", "checkpoint_every", "max_moves", "workers"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise InvalidArgument(f"{name} must be a positive integer, got {value!r}")
-        value = self.trials_per_network
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise InvalidArgument(f"trials_per_network must be a positive integer, got {value!r}")
+        positive = ("generations", "checkpoint_every", "max_moves", "workers")
+        positive += ("trials_per_network", "polish_trials", "polish_select_trials")
+        for name in (*positive, "polish_select_every"):
+            _check_integer(name, getattr(self, name), 1)
+        _check_integer("polish_generations", self.polish_generations, 0)
+        _check_integer("polish_popsize", self.polish_popsize, 2)
+        sigma = self.polish_sigma
+        if isinstance(sigma, bool) or not isinstance(sigma, int | float):
+            raise InvalidArgument(f"polish_sigma must be a number > 0, got {sigma!r}")
+        if not (math.isfinite(sigma) and sigma > 0.0):
+            raise InvalidArgument(f"polish_sigma must be a finite number > 0, got {sigma!r}")
+        object.__setattr__(self, "polish_sigma", float(sigma))
         object.__setattr__(self, "input_scale", check_scale("input_scale", self.input_scale))
         object.__setattr__(self, "output_scale", check_scale("output_scale", self.output_scale))
         if not isinstance(self.common_trials, bool):
@@ -197,6 +242,16 @@ class EvolutionConfig:
                 f"({self.trials_per_network}) trials, got {blocked}"
             )
 
+    def same_polish(self, other: dict[str, Any]) -> bool:
+        """Whether a saved config has this one's polish settings (:meth:`same_run` ignores
+        them)."""
+        theirs = {**_LEGACY_DEFAULTS, **other}
+        return all(theirs.get(k) == v for k, v in self.polish_settings().items())
+
+    def polish_settings(self) -> dict[str, Any]:
+        """The polish knobs and their values."""
+        return {k: getattr(self, k) for k in POLISH_KNOBS}
+
     @property
     def step_limit_deg(self) -> float:
         """The evolving stage's step limit [deg]."""
@@ -235,7 +290,10 @@ class EvolutionConfig:
         theirs = {**_LEGACY_DEFAULTS, **other}
         if isinstance(theirs.get("params"), dict):
             theirs["params"] = {"neuron_mutation": "below_top", **theirs["params"]}
-        for key in ("generations", "checkpoint_every", "final_protocol", "workers", "ray_address"):
+        # The polish runs after the SANE generations and checks its own checkpoint, so a
+        # finished SANE run can be resumed with a polish added.
+        ignored = ("generations", "checkpoint_every", "final_protocol", "workers", "ray_address")
+        for key in ignored + POLISH_KNOBS:
             mine.pop(key, None)
             theirs.pop(key, None)
         return mine == theirs

@@ -48,7 +48,7 @@ from oscar_kit.files import (
     read_npz_meta,
     temporary_path,
 )
-from oscar_kit.network import ControllerNetwork, decode_neurons
+from oscar_kit.network import ControllerNetwork, decode_neurons, network_digest
 from oscar_kit.robot import Oscar6
 from oscar_kit.rollout import BatchedBackend, RolloutBackend
 from oscar_kit.rollout.parallel import ProcessBackend, RayBackend, SplitBackend
@@ -59,6 +59,7 @@ from oscar_kit.task import (
 
 FloatArray = npt.NDArray[np.float64]
 CHECKPOINT = "checkpoint.npz"
+POLISH_HISTORY = "polish_history.csv"
 HISTORY_COLUMNS = (
     "generation",
     "best_train_score",
@@ -134,6 +135,9 @@ RUN_FILES = (
     "best.npz",
     "final_report.json",
     "validation.json",
+    "sane_best.npz",
+    POLISH_HISTORY,
+    "polish_checkpoint.pkl",
 )
 
 
@@ -221,11 +225,13 @@ class EvolutionRun:
         trials = training_trials(self.robot, cfg, generation, self.runner)
         return self.runner.run_matrices(w_in, w_out, trials, cfg.stage)
 
-    def fitness(self, train: Outcomes) -> FloatArray:
-        """Each network's fitness: the mean over its training trials of the ``fitness`` rule's
-        value (the paper's score by default), at most 0 for a collision under
-        ``collision_voids``, less ``collision_penalty`` per collision."""
+    def fitness(self, train: Outcomes, per_network: int | None = None) -> FloatArray:
+        """Each network's fitness: the mean over its training trials (``per_network`` rows
+        each; the run's ``trials_per_network`` if omitted) of the ``fitness`` rule's value (the
+        paper's score by default), at most 0 for a collision under ``collision_voids``, less
+        ``collision_penalty`` per collision."""
         cfg = self.config
+        k = cfg.trials_per_network if per_network is None else per_network
         score = train.score
         if cfg.fitness == "log_distance":
             eps = LOG_DISTANCE_EPS_CM
@@ -235,7 +241,7 @@ class EvolutionRun:
             score = np.where(collided, np.minimum(score, 0.0), score)
         if cfg.collision_penalty:
             score = score - cfg.collision_penalty * collided
-        return score.reshape(-1, cfg.trials_per_network).mean(axis=1)
+        return score.reshape(-1, k).mean(axis=1)
 
     def test(self, net: ControllerNetwork) -> Outcomes:
         """A network on the run's 50 test trials (for a secondary: after the primary)."""
@@ -311,6 +317,34 @@ class EvolutionRun:
             )
         return evaluate_networks(net, robot=self.robot, backend=self.backend, rules=rules, **where)
 
+    def _polish(
+        self, best: ControllerNetwork, progress: bool, stop_after: int | None
+    ) -> ControllerNetwork | None:
+        """The polish stage (:mod:`oscar_kit.evolution.polish`) on the SANE run's best
+        network; ``None`` if ``stop_after`` ended it early. SANE's own best is kept as
+        ``sane_best.npz``; the polish's history goes to ``polish_history.csv``."""
+        from oscar_kit.evolution.polish import Polish
+
+        best.save(self.out_dir / "sane_best.npz")
+        polish = Polish(self.config, self.runner, best, self.fitness, self.out_dir)
+        weights, rows, generation, finished = polish.run(progress, stop_after)
+        tmp = temporary_path(self.out_dir / POLISH_HISTORY)
+        with tmp.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+        os.replace(tmp, self.out_dir / POLISH_HISTORY)
+        if not finished:
+            return None
+        meta = dict(best.metadata)
+        meta["polish"] = {
+            **self.config.polish_settings(),
+            "kept_generation": generation,
+            "sane_generation": best.metadata.get("generation"),
+            "selection": {k: v for k, v in rows[-1].items() if k.startswith("best_")},
+        }
+        return polish.network(weights, meta)
+
     def _metadata(self, generation: int, test: dict[str, float]) -> dict[str, Any]:
         from oscar_kit import __version__
 
@@ -328,6 +362,7 @@ class EvolutionRun:
             "generation": generation,
             "test": test,
             "primary": self.config.primary_path,
+            "primary_digest": None if self.primary is None else network_digest(self.primary),
             "provenance": {
                 "command": self.command,
                 "oscar_kit_version": __version__,
@@ -349,6 +384,7 @@ class EvolutionRun:
             "best_generation": progress.best_generation,
             "best_metrics": progress.best_metrics,
             "elapsed_s": elapsed,
+            "primary_digest": None if self.primary is None else network_digest(self.primary),
         }
         tmp = temporary_path(self.out_dir / CHECKPOINT, ".npz")
         arrays["meta"] = np.array(json.dumps(meta))
@@ -376,6 +412,13 @@ class EvolutionRun:
             raise InvalidArgument(
                 f"the checkpoint in {str(self.out_dir)!r} belongs to another run "
                 f"({meta.get('config')}); use another --out or the same settings"
+            )
+        digest = None if self.primary is None else network_digest(self.primary)
+        if meta.get("primary_digest", digest) != digest:
+            raise InvalidArgument(
+                f"the checkpoint in {str(self.out_dir)!r} was evolved after another primary "
+                f"network than {self.config.primary_path!r} holds now; start afresh "
+                "(--overwrite) or use another --out"
             )
         try:
             state = SANEState.from_arrays(data, prefix="sane_").check(self.config.params)
@@ -619,6 +662,13 @@ class EvolutionRun:
             bar.close()
         if best is None:
             raise InvalidArgument("the run has no generations to report")
+        if cfg.polish_generations:
+            # stop_after counts the generations of this call: SANE's first, then the polish's.
+            left = None if stop_after is None else stop_after - tally["done"]
+            polished = None if left == 0 else self._polish(best, bar is not None, left)
+            if polished is None:
+                return RunResult(self.out_dir, history, best, best_generation, None, state)
+            best = polished
         best.save(self.out_dir / "best.npz")
         report = None
         if cfg.final_protocol:

@@ -252,11 +252,22 @@ ARM_LAYOUT = SensorLayout(
 #: hand must see to avoid what it hits (*beyond the paper*, which fixes 10 cm; ``recipes.md``).
 PAPER_20CM_LAYOUT = SensorLayout("paper_20cm", (SensorSite("hand", "hand"),), range_m=0.20)
 
+#: The paper's six hand sensors along the hand (camera) frame's axes instead of the world's:
+#: the frame the target offset is read in, so that "the obstacle is in front" and "the target
+#: is in front" are the same input direction whatever the arm's pose. The paper names the
+#: sensors' directions with the same x, y, z as the camera-based offset and leaves their frame
+#: open; the toolkit's design fixes world axes (``paper``), and this layout measures the
+#: other reading (``docs/recipes.md``).
+PAPER_CAMERA_LAYOUT = SensorLayout(
+    "paper_camera", (SensorSite("hand", "hand", 0.0, WORLD_SIX, "body"),)
+)
+
 #: The shipped layouts by name.
 LAYOUTS: dict[str, SensorLayout] = {
     "paper": PAPER_LAYOUT,
     "arm": ARM_LAYOUT,
     "paper_20cm": PAPER_20CM_LAYOUT,
+    "paper_camera": PAPER_CAMERA_LAYOUT,
 }
 
 

@@ -1,0 +1,299 @@
+"""Polishing an evolved network's weights with CMA-ES (*beyond the paper*).
+
+SANE finds a network's structure and rough weights; its last generations improve the best
+network only slowly (``docs/recipes.md``: 600 → 2,000 generations gained 1.2 points). A
+polish stage then adapts the champion's gene weights, its connections held fixed, by CMA-ES
+(Hansen's ``cma`` package) on a low-noise fitness: every candidate of a CMA-ES generation is
+scored on the same ``trials`` training trials (common random numbers), drawn afresh each
+generation, with the run's own fitness rule (score or log distance, collision penalty or
+voids). Every ``select_every`` generations the search's mean is scored on a fixed set of
+selection trials on *training* targets; the network kept is the best of those (and of the
+starting network), so the test set only reports.
+
+CMA-ES draws from numpy's global random state, which ``cma`` seeds itself; :func:`polish`
+gives it a seed derived from the run's seed and keeps that state in its checkpoints, so a
+polish gives the same network bit for bit, resumed or not.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pickle
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.errors import FileFormatError, InvalidArgument
+from oscar_kit.evolution.config import EvolutionConfig
+from oscar_kit.evolution.trials import Outcomes, TrialRunner, TrialSet, sample_trials
+from oscar_kit.files import temporary_path
+from oscar_kit.network import ControllerNetwork, decode_neurons
+from oscar_kit.targets import paper_targets
+from oscar_kit.task import OUTCOMES
+
+FloatArray = npt.NDArray[np.float64]
+#: Random streams of the polish: its training trials and its selection trials.
+_STREAM_POLISH = 7
+_STREAM_SELECT = 6
+CHECKPOINT = "polish_checkpoint.pkl"
+_FORMAT = "oscar_kit.PolishCheckpoint"
+_COLLISION = OUTCOMES.index("collision")
+
+
+@dataclass(frozen=True)
+class SelectionScore:
+    """A network on the selection trials: share within 10 cm (no collision) and mean
+    distance [cm]; higher share first, then lower distance."""
+
+    pct_within_10cm: float
+    pct_collision: float
+    mean_distance_cm: float
+
+    def better_than(self, other: SelectionScore) -> bool:
+        if self.pct_within_10cm != other.pct_within_10cm:
+            return self.pct_within_10cm > other.pct_within_10cm
+        return self.mean_distance_cm < other.mean_distance_cm
+
+
+def selection_trials(config: EvolutionConfig, runner: TrialRunner) -> TrialSet:
+    """The polish's fixed selection trials: ``config.polish_select_trials`` training targets,
+    placements and starts drawn once per run from ``(seed, 6, i)``."""
+    rngs = [
+        np.random.default_rng([config.seed, _STREAM_SELECT, i])
+        for i in range(config.polish_select_trials)
+    ]
+    return sample_trials(runner.robot, paper_targets().train, rngs, runner)
+
+
+def polish_trials(config: EvolutionConfig, runner: TrialRunner, generation: int) -> TrialSet:
+    """The common training trials of polish generation ``generation``, from
+    ``(seed, 7, generation, j)``."""
+    rngs = [
+        np.random.default_rng([config.seed, _STREAM_POLISH, generation, j])
+        for j in range(config.polish_trials)
+    ]
+    return sample_trials(runner.robot, paper_targets().train, rngs, runner)
+
+
+def _score(outcomes: Outcomes) -> SelectionScore:
+    collided = outcomes.outcome == _COLLISION
+    within = (outcomes.final_distance_cm < 10.0) & ~collided
+    return SelectionScore(
+        100.0 * float(np.mean(within)),
+        100.0 * float(np.mean(collided)),
+        float(np.mean(outcomes.final_distance_cm)),
+    )
+
+
+class Polish:
+    """The CMA-ES polish of one network (see the module docstring).
+
+    Args:
+        config: The run's settings (``polish_*`` fields, fitness rule, stage, seed).
+        runner: The run's trial runner (its back-end runs the candidates).
+        start: The network to polish (its labels stay; its weights are the start point).
+        fitness: Per-network fitness of outcomes with ``n`` rows per network, as the run's
+            (:meth:`~oscar_kit.evolution.run.EvolutionRun.fitness` for ``n`` trials).
+        out_dir: Where the checkpoint is written (and read on resume).
+    """
+
+    def __init__(
+        self,
+        config: EvolutionConfig,
+        runner: TrialRunner,
+        start: ControllerNetwork,
+        fitness: Callable[[Outcomes, int], FloatArray],
+        out_dir: Path,
+    ) -> None:
+        if config.polish_generations < 1:
+            raise InvalidArgument("polish needs polish_generations >= 1")
+        self.config = config
+        self.runner = runner
+        self.start = start
+        self.fitness = fitness
+        self.path = out_dir / CHECKPOINT
+        self._select = selection_trials(config, runner)
+
+    def network(self, weights: FloatArray, metadata: dict[str, Any]) -> ControllerNetwork:
+        """The start network with other gene weights."""
+        s = self.start
+        return ControllerNetwork(
+            s.labels,
+            np.asarray(weights, dtype=np.float64).reshape(s.weights.shape),
+            s.stage,
+            metadata,
+            s.input_scale,
+            s.output_scale,
+        )
+
+    def _matrices(self, weights: FloatArray) -> tuple[FloatArray, FloatArray]:
+        s = self.start
+        w = weights.reshape((-1, *s.weights.shape))
+        w_in, w_out = decode_neurons(np.broadcast_to(s.labels, w.shape), w, s.n_inputs)
+        return w_in * s.input_scale, w_out * s.output_scale
+
+    def select_score(self, weights: FloatArray) -> SelectionScore:
+        """Weights (one network's genes, flat) on the selection trials."""
+        w_in, w_out = self._matrices(weights)
+        out = self.runner.run_matrices(w_in[0], w_out[0], self._select, self.start.stage)
+        return _score(out)
+
+    def _evaluate(self, candidates: FloatArray, generation: int) -> FloatArray:
+        trials = polish_trials(self.config, self.runner, generation)
+        n, p = len(trials), len(candidates)
+        w_in, w_out = self._matrices(candidates)
+        rows = np.repeat(np.arange(p), n)
+        tiled = np.tile(np.arange(n), p)
+        batch = TrialSet(trials.placement[tiled], trials.start_q[tiled], trials.target[tiled])
+        out = self.runner.run_matrices(w_in[rows], w_out[rows], batch, self.start.stage)
+        return self.fitness(out, n)
+
+    # ------------------------------------------------------------------ state
+    def _save(self, state: dict[str, Any]) -> None:
+        tmp = temporary_path(self.path, ".pkl")
+        try:
+            with tmp.open("wb") as fh:
+                pickle.dump({"format": _FORMAT, **state}, fh)
+            os.replace(tmp, self.path)
+        finally:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+
+    def _load(self) -> dict[str, Any]:
+        # The checkpoint is this run's own file (written by _save); it holds CMA-ES's state.
+        try:
+            with self.path.open("rb") as fh:
+                state = pickle.load(fh)
+        except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as exc:
+            raise FileFormatError(
+                f"polish checkpoint {str(self.path)!r} is damaged: {exc}"
+            ) from exc
+        if not isinstance(state, dict) or state.get("format") != _FORMAT:
+            raise FileFormatError(f"{str(self.path)!r} is not an oscar_kit polish checkpoint")
+        if state.get("settings") != self.config.polish_settings():
+            raise InvalidArgument(
+                f"the polish checkpoint in {str(self.path.parent)!r} has other polish settings "
+                f"({state.get('settings')}); remove it or use another --out"
+            )
+        if not np.array_equal(state["start"], self.start.weights.ravel()):
+            raise InvalidArgument(
+                f"the polish checkpoint in {str(self.path.parent)!r} started from another "
+                "network; remove it or use another --out"
+            )
+        return state
+
+    def run(
+        self,
+        progress: bool = False,
+        stop_after: int | None = None,
+    ) -> tuple[FloatArray, list[dict[str, float]], int, bool]:
+        """Polish (continuing a checkpoint in the output folder if there is one).
+
+        Returns the kept weights (flat), the history (one row per selection point), the
+        polish generation they come from (0: the start network was kept) and whether the
+        polish is finished (``False`` when ``stop_after`` generations of this call ended it
+        early, as a killed run in tests).
+        """
+        import cma
+
+        cfg = self.config
+        if self.path.is_file():
+            state = self._load()
+            np.random.set_state(state["numpy_state"])  # noqa: NPY002 (cma draws from it)
+        else:
+            x0 = self.start.weights.ravel().copy()
+            seed = int(np.random.default_rng([cfg.seed, _STREAM_POLISH]).integers(1, 2**31 - 1))
+            es = cma.CMAEvolutionStrategy(
+                x0, cfg.polish_sigma, {"seed": seed, "popsize": cfg.polish_popsize, "verbose": -9}
+            )
+            first = self.select_score(x0)
+            state = {
+                "settings": cfg.polish_settings(),
+                "start": x0,
+                "es": es,
+                "generation": 0,
+                "best": x0.copy(),
+                "best_generation": 0,
+                "best_score": first,
+                "history": [_row(0, first, first, float(cfg.polish_sigma), 0.0)],
+                "elapsed_s": 0.0,
+            }
+        es = state["es"]
+        bar = None
+        if progress:
+            import sys
+
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=cfg.polish_generations,
+                initial=state["generation"],
+                desc="polish (CMA-ES)",
+                unit="gen",
+                file=sys.stderr,
+            )
+        started = time.perf_counter() - state["elapsed_s"]
+        done = 0
+        try:
+            while state["generation"] < cfg.polish_generations:
+                g = state["generation"]
+                candidates = np.asarray(es.ask(), dtype=np.float64)
+                fit = self._evaluate(candidates, g)
+                fit = np.where(np.isfinite(fit), fit, -np.inf)
+                es.tell(list(candidates), list(-fit))
+                state["generation"] = g + 1
+                done += 1
+                if state["generation"] % cfg.polish_select_every == 0 or (
+                    state["generation"] == cfg.polish_generations
+                ):
+                    mean = np.asarray(es.mean, dtype=np.float64)
+                    score = self.select_score(mean)
+                    if score.better_than(state["best_score"]):
+                        state["best"], state["best_score"] = mean.copy(), score
+                        state["best_generation"] = state["generation"]
+                    state["history"].append(
+                        _row(
+                            state["generation"],
+                            score,
+                            state["best_score"],
+                            float(es.sigma),
+                            time.perf_counter() - started,
+                        )
+                    )
+                    state["elapsed_s"] = time.perf_counter() - started
+                    state["numpy_state"] = np.random.get_state()  # noqa: NPY002
+                    self._save(state)
+                    if bar is not None:
+                        bar.set_postfix(
+                            best=f"{state['best_score'].pct_within_10cm:.1f}%", refresh=False
+                        )
+                if bar is not None:
+                    bar.update(1)
+                if stop_after is not None and done >= stop_after:
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+        finished = state["generation"] >= cfg.polish_generations
+        return state["best"], list(state["history"]), int(state["best_generation"]), finished
+
+
+def _row(
+    generation: int, score: SelectionScore, best: SelectionScore, sigma: float, wall: float
+) -> dict[str, float]:
+    return {
+        "polish_generation": generation,
+        "select_pct_within_10cm": score.pct_within_10cm,
+        "select_pct_collision": score.pct_collision,
+        "select_mean_distance_cm": score.mean_distance_cm,
+        "best_select_pct_within_10cm": best.pct_within_10cm,
+        "best_select_mean_distance_cm": best.mean_distance_cm,
+        "sigma": sigma,
+        "wall_time_s": wall,
+    }

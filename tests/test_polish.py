@@ -1,0 +1,95 @@
+"""The CMA-ES polish stage: exact resume, the kept network, clear errors."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+from oscar_kit.errors import InvalidArgument
+from oscar_kit.evolution import EvolutionConfig, EvolutionRun
+from oscar_kit.evolution.polish import Polish, selection_trials
+from oscar_kit.network import ControllerNetwork
+from oscar_kit.sane import SANEParams
+
+
+def _config(**changes: object) -> EvolutionConfig:
+    base: dict[str, object] = {
+        "generations": 2,
+        "seed": 3,
+        "params": SANEParams(n_neurons=80, n_blueprints=10),
+        "output_scale": 0.1,
+        "common_trials": True,
+        "trials_per_network": 2,
+        "fitness": "log_distance",
+        "polish_generations": 12,
+        "polish_trials": 12,
+        "polish_popsize": 6,
+        "polish_select_trials": 40,
+        "polish_select_every": 4,
+        "final_protocol": False,
+    }
+    base.update(changes)
+    return EvolutionConfig(**base)  # type: ignore[arg-type]
+
+
+def test_polish_resumes_bit_for_bit(robot, tmp_path):
+    whole = EvolutionRun(_config(), tmp_path / "whole", robot=robot, progress=False).run()
+    killed = EvolutionRun(_config(), tmp_path / "killed", robot=robot, progress=False)
+    # 2 SANE generations, then 7 of the 12 polish generations (checkpointed at 4).
+    assert killed.run(stop_after=9).final_report is None
+    assert not (tmp_path / "killed" / "best.npz").exists()
+    with (tmp_path / "killed" / "polish_checkpoint.pkl").open("rb") as fh:
+        assert pickle.load(fh)["generation"] == 4
+    resumed = EvolutionRun(_config(), tmp_path / "killed", robot=robot, progress=False)
+    again = resumed.run(resume=True)
+    np.testing.assert_array_equal(again.best.weights, whole.best.weights)
+    np.testing.assert_array_equal(again.best.labels, whole.best.labels)
+    assert again.best.metadata["polish"] == whole.best.metadata["polish"]
+    saved = ControllerNetwork.load(tmp_path / "killed" / "best.npz")
+    np.testing.assert_array_equal(saved.weights, whole.best.weights)
+
+
+def test_polish_keeps_the_connections_and_never_selects_worse(robot, tmp_path):
+    cfg = _config()
+    result = EvolutionRun(cfg, tmp_path / "run", robot=robot, progress=False).run()
+    sane = ControllerNetwork.load(tmp_path / "run" / "sane_best.npz")
+    np.testing.assert_array_equal(result.best.labels, sane.labels)
+    run = EvolutionRun(cfg, tmp_path / "other", robot=robot, progress=False)
+    polish = Polish(cfg, run.runner, sane, run.fitness, tmp_path / "other")
+    start = polish.select_score(sane.weights.ravel())
+    kept = polish.select_score(result.best.weights.ravel())
+    assert not start.better_than(kept)
+    selection = result.best.metadata["polish"]["selection"]
+    assert kept.pct_within_10cm == pytest.approx(selection["best_select_pct_within_10cm"])
+    assert kept.mean_distance_cm == pytest.approx(selection["best_select_mean_distance_cm"])
+    # The selection trials are training targets, drawn once per run from the run's seed.
+    trials = selection_trials(cfg, run.runner)
+    assert len(trials) == cfg.polish_select_trials
+    again = selection_trials(cfg, run.runner)
+    np.testing.assert_array_equal(trials.start_q, again.start_q)
+
+
+def test_polish_checkpoint_of_other_settings_is_refused(robot, tmp_path):
+    run = EvolutionRun(_config(), tmp_path / "run", robot=robot, progress=False)
+    run.run(stop_after=6)
+    other = EvolutionRun(_config(polish_sigma=0.5), tmp_path / "run", robot=robot, progress=False)
+    with pytest.raises(InvalidArgument, match="other polish settings"):
+        other.run(resume=True)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("polish_generations", -1, "polish_generations must be an integer >= 0"),
+        ("polish_trials", 0, "polish_trials must be a positive integer"),
+        ("polish_popsize", 1, "polish_popsize must be an integer >= 2"),
+        ("polish_sigma", 0.0, "polish_sigma must be a finite number > 0"),
+        ("polish_sigma", float("nan"), "polish_sigma must be a finite number > 0"),
+        ("polish_select_every", True, "polish_select_every must be a positive integer"),
+    ],
+)
+def test_bad_polish_settings_are_refused(field, value, message):
+    with pytest.raises(InvalidArgument, match=message):
+        _config(**{field: value})

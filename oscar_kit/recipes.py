@@ -51,15 +51,16 @@ class Recipe:
     name: str
     summary: str
     knobs: tuple[Knob, ...]
-    #: Per stage, knobs that replace the recipe's for that stage (e.g. fewer secondary
-    #: generations).
+    #: Per stage or collision mode, knobs that replace the recipe's there (e.g. fewer
+    #: secondary generations), applied in this order.
     stage_knobs: tuple[tuple[str, tuple[Knob, ...]], ...] = ()
 
-    def settings(self, stage: str = "primary") -> dict[str, Any]:
-        """The knobs of ``stage`` as :class:`EvolutionConfig` overrides (``params`` nested)."""
+    def settings(self, stage: str = "primary", mode: str = "hand") -> dict[str, Any]:
+        """The knobs of ``stage`` in ``mode`` as :class:`EvolutionConfig` overrides
+        (``params`` nested)."""
         knobs = dict((k.name, k) for k in self.knobs)
         for name, extra in self.stage_knobs:
-            if name == stage:
+            if name in (stage, mode):
                 knobs.update((k.name, k) for k in extra)
         out: dict[str, Any] = {}
         for knob in knobs.values():
@@ -75,7 +76,8 @@ class Recipe:
         from oscar_kit.sweep import config_from_dict, merge_settings
 
         stage = str(overrides.get("stage", "primary"))
-        return config_from_dict(merge_settings(self.settings(stage), overrides))
+        mode = str(overrides.get("mode", "hand"))
+        return config_from_dict(merge_settings(self.settings(stage, mode), overrides))
 
 
 _PAPER_KNOBS = (
@@ -140,6 +142,15 @@ def _replace(knobs: tuple[Knob, ...], *changes: Knob) -> tuple[Knob, ...]:
     return out + tuple(by_name.values())
 
 
+SECONDARY_POLISH = Knob(
+    "polish_generations",
+    300,
+    "beyond the paper",
+    "300 CMA-ES generations after the secondary's SANE, kept by the share of selection "
+    "trials within 1 cm: on seed 0 the mean final distance where the primary ended within "
+    "10 cm fell from 1.72 to 0.87 cm on the validation protocol (docs/recipes.md).",
+)
+
 _DEFAULT_KNOBS = _replace(
     _PAPER_KNOBS,
     Knob(
@@ -190,6 +201,15 @@ _DEFAULT_KNOBS = _replace(
         "the overall best network is chosen on 50 trials of training targets, so the test set "
         "only reports.",
     ),
+    Knob(
+        "polish_generations",
+        600,
+        "beyond the paper",
+        "after SANE, 600 CMA-ES generations on the champion's gene weights (connections "
+        "fixed; 32 candidates x 200 common trials each): 78.7 +- 1.3% within 10 cm on the "
+        "validation protocol against 67.7 +- 5.2% for the same runs' SANE champions, 5 seeds; "
+        "about 4 minutes a run.",
+    ),
 )
 
 
@@ -214,6 +234,20 @@ RECIPES: dict[str, Recipe] = {
                         "paper",
                         "the secondary stage keeps the paper's 200 generations (the paper's "
                         "secondaries reached 1 cm within 80).",
+                    ),
+                    SECONDARY_POLISH,
+                ),
+            ),
+            (
+                "full_arm",
+                (
+                    Knob(
+                        "polish_generations",
+                        0,
+                        "beyond the paper",
+                        "no polish in full-arm mode yet: its rollouts run on the numpy "
+                        "lock-step loop (not compiled), where 600 polish generations would "
+                        "take about 50 minutes a run.",
                     ),
                 ),
             ),

@@ -22,6 +22,7 @@ through :func:`oscar_kit.sweep.run_specs`, so ``workers`` of them run at once. R
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -66,6 +67,10 @@ class Plan:
     recipes: tuple[str, ...]
     modes: tuple[Mode, ...]
     overrides: dict[str, Any]
+    #: At most this many polish generations where a recipe polishes (``None``: as it says);
+    #: the overrides' ``polish_*`` sizes apply only there too, since none of them turns a
+    #: polish on.
+    polish_cap: int | None = None
 
     @classmethod
     def full(cls) -> Plan:
@@ -75,14 +80,25 @@ class Plan:
     @classmethod
     def quick(cls) -> Plan:
         """A few-minute version for CI and the demo."""
-        small = {"params": {"n_neurons": 160, "n_blueprints": 20}, "generations": 3}
-        return cls(2, ("paper", "default"), ("hand", "full_arm"), small)
+        small = {
+            "params": {"n_neurons": 160, "n_blueprints": 20},
+            "generations": 3,
+            "polish_trials": 10,
+            "polish_popsize": 4,
+            "polish_select_trials": 20,
+            "polish_select_every": 2,
+        }
+        return cls(2, ("paper", "default"), ("hand", "full_arm"), small, polish_cap=4)
 
     def config(self, recipe: str, **settings: Any) -> EvolutionConfig:
-        """One run's settings: the recipe's, then this plan's overrides, then ``settings``."""
+        """One run's settings: the recipe's, then this plan's overrides, then ``settings``
+        (and the polish capped at :attr:`polish_cap` generations)."""
         from oscar_kit.sweep import merge_settings
 
-        return get_recipe(recipe).config(**merge_settings(self.overrides, settings))
+        cfg = get_recipe(recipe).config(**merge_settings(self.overrides, settings))
+        if self.polish_cap is not None and cfg.polish_generations > self.polish_cap:
+            cfg = dataclasses.replace(cfg, polish_generations=self.polish_cap)
+        return cfg
 
 
 def _curves(histories: Sequence[Sequence[dict[str, float]]], key: str) -> dict[str, list[float]]:
@@ -150,6 +166,7 @@ def reproduce(
             "recipes": list(plan.recipes),
             "modes": list(plan.modes),
             "overrides": plan.overrides,
+            "polish_cap": plan.polish_cap,
         },
         "paper": PAPER,
         "dls": {},
@@ -245,10 +262,15 @@ def reproduce(
 
 
 def _knobs(recipe: str) -> list[dict[str, Any]]:
-    return [
-        {"name": k.name, "value": k.value, "label": k.label, "why": k.why}
-        for k in get_recipe(recipe).knobs
-    ]
+    """The recipe's knobs, then its per-stage or per-mode ones (named ``knob (where)``)."""
+    r = get_recipe(recipe)
+    rows = [{"name": k.name, "value": k.value, "label": k.label, "why": k.why} for k in r.knobs]
+    for where, knobs in r.stage_knobs:
+        rows += [
+            {"name": f"{k.name} ({where})", "value": k.value, "label": k.label, "why": k.why}
+            for k in knobs
+        ]
+    return rows
 
 
 def _validate(net: ControllerNetwork, mode: Mode, robot: Oscar6) -> dict[str, Any]:

@@ -12,6 +12,7 @@ from oscar_kit.evolution import EvolutionConfig, EvolutionRun
 from oscar_kit.evolution.polish import Polish, selection_trials
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.sane import SANEParams
+from oscar_kit.task import OUTCOMES
 
 
 def _config(**changes: object) -> EvolutionConfig:
@@ -62,7 +63,7 @@ def test_polish_keeps_the_connections_and_never_selects_worse(robot, tmp_path):
     kept = polish.select_score(result.best.weights.ravel())
     assert not start.better_than(kept)
     selection = result.best.metadata["polish"]["selection"]
-    assert kept.pct_within_10cm == pytest.approx(selection["best_select_pct_within_10cm"])
+    assert kept.pct_within == pytest.approx(selection["best_select_pct_within"])
     assert kept.mean_distance_cm == pytest.approx(selection["best_select_mean_distance_cm"])
     # The selection trials are training targets, drawn once per run from the run's seed.
     trials = selection_trials(cfg, run.runner)
@@ -93,3 +94,18 @@ def test_polish_checkpoint_of_other_settings_is_refused(robot, tmp_path):
 def test_bad_polish_settings_are_refused(field, value, message):
     with pytest.raises(InvalidArgument, match=message):
         _config(**{field: value})
+
+
+def test_a_secondary_is_polished_on_the_1cm_criterion(robot, tmp_path):
+    first = EvolutionRun(_config(polish_generations=0), tmp_path / "p", robot=robot, progress=False)
+    first.run()
+    cfg = _config(stage="secondary", primary_path=str(tmp_path / "p" / "best.npz"))
+    run = EvolutionRun(cfg, tmp_path / "s", robot=robot, progress=False)
+    result = run.run()
+    assert result.best.stage == "secondary" and "polish" in result.best.metadata
+    # The kept share, recomputed by hand: primary then secondary on the selection trials.
+    trials = selection_trials(cfg, run.runner)
+    out = run.runner.run_matrices(result.best.w_in, result.best.w_out, trials, "secondary")
+    within = (out.final_distance_cm < 1.0) & (out.outcome != OUTCOMES.index("collision"))
+    selection = result.best.metadata["polish"]["selection"]
+    assert 100.0 * within.mean() == pytest.approx(selection["best_select_pct_within"])

@@ -30,6 +30,10 @@ def test_default_recipe_and_overrides() -> None:
     assert default.select_on == "validation"  # the test set only reports
     secondary = recipe_config("default", stage="secondary", primary_path="p.npz")
     assert secondary.generations == 200 and default.generations == 600
+    # The polish runs where rollouts are compiled (hand mode), not on full-arm's numpy loop.
+    assert recipe_config("default").polish_generations == 600
+    assert default.polish_generations == 0
+    assert recipe_config("paper").polish_generations == 0
 
 
 def test_every_knob_is_labelled_and_explained() -> None:
@@ -44,6 +48,11 @@ def test_every_knob_is_labelled_and_explained() -> None:
         # A default knob that differs from the paper's value is never labelled "paper".
         if knob.name in paper and knob.value != paper[knob.name].value:
             assert knob.label != "paper", knob.name
+    for recipe in RECIPES.values():
+        for _, knobs in recipe.stage_knobs:
+            for knob in knobs:
+                assert knob.label in ("paper", "within the paper", "beyond the paper")
+                assert len(knob.why) > 20
     rows = knob_table()
     assert {r["knob"] for r in rows} >= {"fitness", "common_trials", "joint_limits"}
 

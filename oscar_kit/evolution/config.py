@@ -189,9 +189,8 @@ class EvolutionConfig:
         check_seed(self.seed)
         if self.stage == "secondary" and self.primary_path is None:
             raise InvalidArgument("the secondary stage needs primary_path (a primary network .npz)")
-        positive = ("generations", "checkpoint_every", "max_moves", "workers")
-        positive += ("trials_per_network", "polish_trials", "polish_select_trials")
-        for name in (*positive, "polish_select_every"):
+        positive = ("generations", "checkpoint_every", "max_moves", "workers", "trials_per_network")
+        for name in (*positive, "polish_trials", "polish_select_trials", "polish_select_every"):
             _check_integer(name, getattr(self, name), 1)
         _check_integer("polish_generations", self.polish_generations, 0)
         _check_integer("polish_popsize", self.polish_popsize, 2)

@@ -48,16 +48,18 @@ _COLLISION = OUTCOMES.index("collision")
 
 @dataclass(frozen=True)
 class SelectionScore:
-    """A network on the selection trials: share within 10 cm (no collision) and mean
-    distance [cm]; higher share first, then lower distance."""
+    """A network on the selection trials: the share of trials that end within the stage's
+    criterion without a collision (10 cm for a primary, the paper's Fig. 7; 1 cm for a
+    secondary, its Fig. 6 goal), the collisions, and the mean final distance [cm]. Higher
+    share first, then lower distance."""
 
-    pct_within_10cm: float
+    pct_within: float
     pct_collision: float
     mean_distance_cm: float
 
     def better_than(self, other: SelectionScore) -> bool:
-        if self.pct_within_10cm != other.pct_within_10cm:
-            return self.pct_within_10cm > other.pct_within_10cm
+        if self.pct_within != other.pct_within:
+            return self.pct_within > other.pct_within
         return self.mean_distance_cm < other.mean_distance_cm
 
 
@@ -81,9 +83,13 @@ def polish_trials(config: EvolutionConfig, runner: TrialRunner, generation: int)
     return sample_trials(runner.robot, paper_targets().train, rngs, runner)
 
 
-def _score(outcomes: Outcomes) -> SelectionScore:
+#: The selection criterion [cm] per stage.
+CRITERION_CM = {"primary": 10.0, "secondary": 1.0}
+
+
+def _score(outcomes: Outcomes, stage: str) -> SelectionScore:
     collided = outcomes.outcome == _COLLISION
-    within = (outcomes.final_distance_cm < 10.0) & ~collided
+    within = (outcomes.final_distance_cm < CRITERION_CM[stage]) & ~collided
     return SelectionScore(
         100.0 * float(np.mean(within)),
         100.0 * float(np.mean(collided)),
@@ -142,7 +148,7 @@ class Polish:
         """Weights (one network's genes, flat) on the selection trials."""
         w_in, w_out = self._matrices(weights)
         out = self.runner.run_matrices(w_in[0], w_out[0], self._select, self.start.stage)
-        return _score(out)
+        return _score(out, self.start.stage)
 
     def _evaluate(self, candidates: FloatArray, generation: int) -> FloatArray:
         trials = polish_trials(self.config, self.runner, generation)
@@ -271,7 +277,7 @@ class Polish:
                     self._save(state)
                     if bar is not None:
                         bar.set_postfix(
-                            best=f"{state['best_score'].pct_within_10cm:.1f}%", refresh=False
+                            best=f"{state['best_score'].pct_within:.1f}%", refresh=False
                         )
                 if bar is not None:
                     bar.update(1)
@@ -289,10 +295,10 @@ def _row(
 ) -> dict[str, float]:
     return {
         "polish_generation": generation,
-        "select_pct_within_10cm": score.pct_within_10cm,
+        "select_pct_within": score.pct_within,
         "select_pct_collision": score.pct_collision,
         "select_mean_distance_cm": score.mean_distance_cm,
-        "best_select_pct_within_10cm": best.pct_within_10cm,
+        "best_select_pct_within": best.pct_within,
         "best_select_mean_distance_cm": best.mean_distance_cm,
         "sigma": sigma,
         "wall_time_s": wall,

@@ -303,6 +303,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
         get_layout(args.sensors)  # an unknown layout fails now, before any work
         plan = replace(plan, overrides={**plan.overrides, "sensors": args.sensors})
+    if args.scenes is not None and args.scenes != "paper":
+        from oscar_kit.scene_gen import load_benchmark
+
+        load_benchmark(args.scenes)  # an unknown benchmark fails now, before any work
+        plan = replace(plan, overrides={**plan.overrides, "scenes": args.scenes})
     results = reproduce(args.out, plan, progress=not args.json, workers=args.workers)
     if args.json:
         print(json.dumps(results))
@@ -490,6 +495,12 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--runs", type=int, metavar="N", help="runs per recipe, stage and mode")
     rep.add_argument(
         "--sensors", metavar="LAYOUT", help="the networks' sensor layout: paper (default) or arm"
+    )
+    rep.add_argument(
+        "--scenes",
+        metavar="NAME",
+        help="paper (the 12 placements, default) or a generated benchmark, e.g. mixed-v1 "
+        "(runs train on its training scenes; every protocol number is on its held-out ones)",
     )
     rep.add_argument("--json", action="store_true", help="print results.json only")
     rep.set_defaults(func=_cmd_reproduce)

@@ -40,6 +40,7 @@ from oscar_kit.evolution import EvolutionConfig, generations_to
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.recipes import get_recipe
 from oscar_kit.robot import Oscar6
+from oscar_kit.scene import Scene
 
 #: The paper's numbers (design §8).
 PAPER = {
@@ -172,9 +173,26 @@ def reproduce(
         "dls": {},
         "recipes": {},
     }
+    # A generated benchmark: runs train on its training scenes; every protocol number is on
+    # its held-out test scenes, and the validation protocol on its training scenes.
+    scene_name = str(plan.overrides.get("scenes", "paper"))
+    test_scenes = train_scenes = None
+    if scene_name != "paper":
+        from oscar_kit.scene_gen import load_benchmark
+
+        benchmark = load_benchmark(scene_name)
+        test_scenes, train_scenes = list(benchmark.test), list(benchmark.train)
+    results["plan"]["scenes"] = scene_name
     for mode in plan.modes:
         results["dls"][mode] = _summary(
-            evaluate(DLSController(robot), mode=mode, seed=0, robot=robot, progress=progress)
+            evaluate(
+                DLSController(robot),
+                mode=mode,
+                seed=0,
+                robot=robot,
+                progress=progress,
+                scenes=test_scenes,
+            )
         )
     cells = [(r, m) for r in plan.recipes for m in plan.modes]
     primaries = [
@@ -217,8 +235,10 @@ def reproduce(
         for i in rows:
             best = ControllerNetwork.load(primaries[i].out_dir / "best.npz")
             second = ControllerNetwork.load(secondaries[i].out_dir / "best.npz")
-            validation.append(_validate(best, mode, robot))
-            precision.append(two_stage_precision(best, second, mode=mode, robot=robot))
+            validation.append(_validate(best, mode, robot, train_scenes))
+            precision.append(
+                two_stage_precision(best, second, mode=mode, robot=robot, scenes=test_scenes)
+            )
         prim_rows = [_summary(r["row"]) for r in prim]
         sec_rows = [_summary(r["row"]) for r in sec]
         cell = results["recipes"].setdefault(
@@ -273,10 +293,16 @@ def _knobs(recipe: str) -> list[dict[str, Any]]:
     return rows
 
 
-def _validate(net: ControllerNetwork, mode: Mode, robot: Oscar6) -> dict[str, Any]:
+def _validate(
+    net: ControllerNetwork, mode: Mode, robot: Oscar6, scenes: Sequence[Scene] | None = None
+) -> dict[str, Any]:
+    """The validation protocol (training targets; on ``scenes`` if given, else the paper's
+    placements)."""
     from oscar_kit.rollout.evaluate import evaluate_networks
 
-    report = evaluate_networks(net, mode=mode, robot=robot, targets=validation_targets())
+    report = evaluate_networks(
+        net, mode=mode, robot=robot, targets=validation_targets(), scenes=scenes
+    )
     return _summary(report)
 
 
@@ -370,6 +396,13 @@ def report_markdown(results: dict[str, Any]) -> str:
         "runs; every number on the full test protocol). Recipes: "
         + "; ".join(f"`{r}` ({get_recipe(r).summary})" for r in recipes)
         + (f" Plan overrides: `{json.dumps(plan['overrides'])}`." if plan["overrides"] else "")
+        + (
+            f" Scenes: the generated benchmark `{plan['scenes']}` (runs train on its training "
+            "scenes; every protocol number, DLS's too, is on its held-out test scenes; the "
+            "validation protocol on its training scenes)."
+            if plan.get("scenes", "paper") != "paper"
+            else ""
+        )
         + f" Wall time of this invocation {results['wall_time_s']:.0f} s (runs finished "
         "earlier are reused).",
         "",

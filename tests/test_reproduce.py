@@ -82,3 +82,26 @@ def test_reproduction_with_the_arm_layout(tmp_path) -> None:
     assert '"sensors": "arm"' in (out / "report.md").read_text()
     bad = subprocess.run([*cmd, "--sensors", "everywhere"], capture_output=True, text=True)
     assert bad.returncode == 2 and "unknown sensor layout 'everywhere'" in bad.stderr
+
+
+def test_reproduction_on_a_generated_benchmark(tmp_path) -> None:
+    from oscar_kit.evaluation import protocol_trials
+    from oscar_kit.scene_gen import load_benchmark
+
+    out = tmp_path / "mixed"
+    cmd = [sys.executable, "-m", "oscar_kit.cli", "reproduce", "--quick", "--out", str(out)]
+    flags = ["--scenes", "mixed-v1", "--recipes", "paper", "--modes", "hand", "--runs", "1"]
+    subprocess.run(
+        [*cmd, *flags, "--json"], capture_output=True, text=True, check=True, timeout=900
+    )
+    results = json.loads((out / "results.json").read_text())
+    assert results["plan"]["scenes"] == "mixed-v1"
+    # DLS and the runs' final protocol are on the benchmark's held-out test scenes.
+    trials, _ = protocol_trials(ok.Oscar6(), 0, scenes=list(load_benchmark("mixed-v1").test))
+    assert results["dls"]["hand"]["n_trials"] == len(trials)
+    run = out / "paper" / "hand" / "primary_seed0"
+    assert json.loads((run / "config.json").read_text())["scenes"] == "mixed-v1"
+    assert json.loads((run / "final_report.json").read_text())["n_trials"] == len(trials)
+    assert "generated benchmark `mixed-v1`" in (out / "report.md").read_text()
+    bad = subprocess.run([*cmd, "--scenes", "moon"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "unknown scene benchmark 'moon'" in bad.stderr

@@ -1003,3 +1003,37 @@ def test_saved_page_in_headless_chromium(tmp_path, robot, server, episode) -> No
     region = np.abs(late[r0:r1, c0:c1] - early[r0:r1, c0:c1]).sum(axis=2)
     assert (region > 60).mean() > 0.02
     assert np.abs(late - early).sum(axis=2).max() > 100
+
+
+def test_cli_view_of_a_generated_benchmark_scene(tmp_path, capsys, started_servers, robot) -> None:
+    from baselines import DLSController
+    from oscar_kit.evaluation import protocol_trials
+    from oscar_kit.scene_gen import load_benchmark
+    from oscar_kit.task import ReachTask
+
+    scenes = list(load_benchmark("mixed-v1").test)
+    k = 1
+    trials, _ = protocol_trials(robot, 0, scenes=scenes)
+    trial = next(t for t in trials if t.placement == k)
+    expected = ReachTask(robot, scenes[k], mode="hand").rollout(
+        DLSController(robot), trial.start_q, trial.target
+    )
+    page, saved = tmp_path / "gen.html", tmp_path / "gen.npz"
+    argv = ["--baseline", "dls", "--scenes", "mixed-v1", "--placement", str(k)]
+    argv += ["--target", str(trial.target_index), "--html", str(page)]
+    code, out, err = _run_view([*argv, "--save-episode", str(saved)], capsys)
+    assert code == 0, err
+    assert f"{expected.outcome} after {expected.moves} moves" in out
+    assert f"final distance {expected.final_distance_cm:.1f} cm" in out
+    solids = [p for p in _by_path(_commands(page.read_text()), "set_object") if "/solid" in p]
+    names = sorted(f"{ROOT}/obstacles/{o.name}/solid" for o in scenes[k].obstacles)
+    assert sorted(p for p in solids if "/obstacles/" in p) == names
+    assert load_episode_metadata(saved) == {"label": "dls", "scenes": "mixed-v1", "scene": k}
+    # The saved episode replays in its own scene.
+    replay = tmp_path / "replay.html"
+    code, out, err = _run_view(["--episode", str(saved), "--html", str(replay)], capsys)
+    assert code == 0, err
+    solids = [p for p in _by_path(_commands(replay.read_text()), "set_object") if "/solid" in p]
+    assert sorted(p for p in solids if "/obstacles/" in p) == names
+    code, _, err = _run_view([*argv[:4], "--placement", "99", "--html", str(page)], capsys)
+    assert code == 2 and "placement index 99 is out of range" in err

@@ -132,8 +132,11 @@ def two_stage_precision(
     targets: npt.ArrayLike | None = None,
     joint_limits: JointLimitRule | None = None,
     rules: ReachRules | None = None,
+    scenes: Sequence[Scene] | None = None,
 ) -> dict[str, float]:
-    """How precisely the secondary finishes what the primary started, on the test protocol.
+    """How precisely the secondary finishes what the primary started, on the test protocol
+    (on ``scenes`` instead of the 12 paper placements if given: a ``backend`` is then one
+    over those scenes).
 
     Returns (distances in cm, shares in %): ``n_trials``; ``pct_primary_within_10cm`` (the
     primary alone); ``mean_final_distance_cm_where_primary_within_10cm``, the primary +
@@ -143,8 +146,8 @@ def two_stage_precision(
     """
     rules = replay_rules(primary, rules, mode, None, max_moves, joint_limits)
     robot = Oscar6() if robot is None else robot
-    backend = BatchedBackend(robot) if backend is None else backend
-    trials, _ = protocol_trials(robot, seed, targets)
+    backend = BatchedBackend(robot, scenes) if backend is None else backend
+    trials, _ = protocol_trials(robot, seed, targets, scenes=scenes)
     batch = TrialBatch.from_trials(trials)
     both = _two_stage(backend, primary, secondary, batch, rules)
     near = both.primary.final_distance_cm < 10.0

@@ -23,10 +23,10 @@ from typing import Any
 
 from oscar_kit.collision import check_mode
 from oscar_kit.controller import Action, Controller, Observation
-from oscar_kit.errors import FileFormatError, InvalidArgument, UnknownName
+from oscar_kit.errors import FileFormatError, InvalidArgument, InvalidPlacement, UnknownName
 from oscar_kit.reach.rules import check_joint_limits, replay_rules
 from oscar_kit.robot import Oscar6
-from oscar_kit.scene import paper_scene
+from oscar_kit.scene import Scene, paper_scene
 from oscar_kit.task import Episode, ReachTask
 from oscar_kit.viz.episodes import (
     is_episode_file,
@@ -60,7 +60,20 @@ def add_view_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--run", metavar="DIR", help=f"an evolution run folder (its {RUN_BEST_FILE})"
     )
     which.add_argument("--episode", metavar="FILE", help="replay an episode saved as .npz")
-    view.add_argument("--placement", type=int, default=0, help="paper placement 0..11 (default 0)")
+    view.add_argument(
+        "--placement",
+        type=int,
+        default=0,
+        help="paper placement 0..11, or with --scenes the index of a held-out test scene "
+        "(default 0)",
+    )
+    view.add_argument(
+        "--scenes",
+        default="paper",
+        metavar="NAME",
+        help="paper (the 12 placements) or a generated benchmark, e.g. mixed-v1 (its held-out "
+        "test scenes, as evaluate --scenes runs them)",
+    )
     view.add_argument("--target", type=int, default=0, help="test target index 0..49 (default 0)")
     view.add_argument("--seed", type=int, default=0, help="seed of the protocol's starts")
     view.add_argument("--mode", default="hand", help="collision mode: hand (paper) or full_arm")
@@ -147,6 +160,15 @@ def _episode_label(path: Path) -> str:
     return str(label) if label else path.stem
 
 
+def _benchmark_scenes(name: str) -> list[Scene] | None:
+    """The held-out test scenes of benchmark ``name`` (``None`` for the paper placements)."""
+    if name == "paper":
+        return None
+    from oscar_kit.scene_gen import load_benchmark
+
+    return list(load_benchmark(name).test)
+
+
 def _check_float(name: str, value: float) -> float:
     if not value > 0:
         raise InvalidArgument(f"{name} must be > 0 [s], got {value!r}")
@@ -169,12 +191,20 @@ def cmd_view(args: argparse.Namespace) -> int:
         from oscar_kit.files import check_output_file
 
         check_output_file(args.html, "--html")
+    scenes, scene_name = _benchmark_scenes(args.scenes), args.scenes
+    if scenes is not None and not 0 <= args.placement < len(scenes):
+        raise InvalidPlacement(args.placement, len(scenes))
     episodes: list[Episode] = []
     labels: list[str] = []
     if args.episode is not None:
         first = load_episode(args.episode, robot)
         episodes.append(first)
         labels.append(_episode_label(Path(args.episode)))
+        saved = load_episode_metadata(Path(args.episode))
+        if saved.get("scenes", "paper") != "paper":  # an episode of a generated scene
+            scene_name = str(saved["scenes"])
+            scenes = _benchmark_scenes(scene_name)
+            args.placement = int(saved["scene"])
     else:
         kind = "controller" if args.controller else "baseline" if args.baseline else "run"
         value = args.controller or args.baseline or args.run
@@ -187,6 +217,7 @@ def cmd_view(args: argparse.Namespace) -> int:
             mode=mode,
             robot=robot,
             joint_limits=joint_limits,
+            scenes=scenes,
         )
         episodes.append(first)
         labels.append(label)
@@ -195,7 +226,10 @@ def cmd_view(args: argparse.Namespace) -> int:
         if isinstance(other, Episode):
             second = other
         elif args.episode is not None:
-            scene = paper_scene(first.placement) if first.placement is not None else None
+            if scenes is not None:
+                scene: Scene | None = scenes[args.placement]
+            else:
+                scene = paper_scene(first.placement) if first.placement is not None else None
             if scene is None:
                 raise InvalidArgument("--compare with --episode needs an episode of a placement")
             task = ReachTask(robot, scene, rules=replay_rules(other, mode=first.mode))
@@ -209,11 +243,13 @@ def cmd_view(args: argparse.Namespace) -> int:
                 mode=mode,
                 robot=robot,
                 joint_limits=joint_limits,
+                scenes=scenes,
             )
         episodes.append(second)
         labels.append(other_label)
     if args.save_episode is not None:
-        save_episode(args.save_episode, first, {"label": labels[0]})
+        where = {} if scenes is None else {"scenes": scene_name, "scene": int(args.placement)}
+        save_episode(args.save_episode, first, {"label": labels[0], **where})
         print(f"saved episode: {args.save_episode}")
     for label, ep in zip(labels, episodes, strict=True):
         print(
@@ -225,6 +261,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     first_rules = getattr(episodes[0], "rules", None)
     with MeshcatViewer(
         robot,
+        scene=None if scenes is None else scenes[args.placement],
         zmq_url=args.zmq_url,
         show_sensors=args.sensors,
         sensor_layout=None if first_rules is None else first_rules.sensors,

@@ -12,7 +12,7 @@ metadata (e.g. the controller's label) as one JSON string. It is read with
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,13 +24,14 @@ from oscar_kit.controller import Action, Controller, Observation
 from oscar_kit.errors import (
     FileFormatError,
     InvalidArgument,
+    InvalidPlacement,
     InvalidTarget,
     OscarError,
     RobotMismatch,
 )
 from oscar_kit.reach.rules import ReachRules, replay_rules
 from oscar_kit.robot import Oscar6
-from oscar_kit.scene import paper_scene
+from oscar_kit.scene import Scene, paper_scene
 from oscar_kit.targets import paper_targets
 from oscar_kit.task import (
     MAX_MOVES,
@@ -238,6 +239,7 @@ def protocol_episode(
     max_moves: int | None = None,
     joint_limits: JointLimitRule | None = None,
     rules: ReachRules | None = None,
+    scenes: Sequence[Scene] | None = None,
 ) -> Episode:
     """Run the test-protocol trial of one test target and placement.
 
@@ -257,9 +259,12 @@ def protocol_episode(
         max_moves: Moves per trial.
         joint_limits: The joint-limit rule.
         rules: All the trial rules as one value.
+        scenes: Scenes that replace the 12 paper placements, e.g. a generated benchmark's
+            held-out test scenes (``load_benchmark(name).test``); ``placement`` indexes them,
+            and the trial is the one ``evaluate(scenes=scenes, seed=seed)`` runs.
 
     Raises:
-        InvalidPlacement: ``placement`` not in 0..11.
+        InvalidPlacement: ``placement`` not in 0..11 (or not an index of ``scenes``).
         InvalidTarget: ``target_index`` not in the test set.
         InvalidArgument: The target is too close to this placement's box to be a trial.
     """
@@ -267,7 +272,14 @@ def protocol_episode(
 
     rules = replay_rules(controller, rules, mode, None, max_moves, joint_limits)
     robot = Oscar6() if robot is None else robot
-    scene = paper_scene(placement)  # validates the placement
+    if scenes is None:
+        scene = paper_scene(placement)  # validates the placement
+    else:
+        if isinstance(placement, bool) or not isinstance(placement, int | np.integer):
+            raise InvalidPlacement(placement, len(scenes))
+        if not 0 <= placement < len(scenes):
+            raise InvalidPlacement(placement, len(scenes))
+        scene = scenes[int(placement)]
     k = int(placement)
     n_test = len(paper_targets().test)
     if isinstance(target_index, bool) or not isinstance(target_index, int | np.integer):
@@ -279,8 +291,9 @@ def protocol_episode(
     if int(target_index) not in by_target:
         valid = ", ".join(str(i) for i in sorted(by_target))
         raise InvalidArgument(
-            f"test target {target_index} is within the obstacle margin of placement {k}'s box, "
-            f"so the protocol has no such trial; valid targets for placement {k}: {valid}"
+            f"test target {target_index} is within the obstacle margin of placement {k}'s "
+            f"obstacles, so the protocol has no such trial; valid targets for placement {k}: "
+            f"{valid}"
         )
     trial = by_target[int(target_index)]
     task = ReachTask(robot, scene, rules=rules)

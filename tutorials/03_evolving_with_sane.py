@@ -63,6 +63,10 @@ print("best network from generation", best.metadata["generation"], "saved in", o
 # paper* (a point the paper leaves open and that we decided by measurement) or *beyond the
 # paper*. `paper` follows the paper; `default` is the best we found (`docs/recipes.md` has the
 # ablation over 5 seeds per variant). `oscar-kit evolve --recipe paper|default` runs one.
+# After its SANE generations, `default` *polishes* the best network: CMA-ES adapts its gene
+# weights (the connections stay) on 200 common trials per generation, and keeps the best on
+# fixed selection trials of training targets (`oscar_kit.evolution.polish`; +11 points within
+# 10 cm over 5 seeds).
 
 # %%
 for knob in get_recipe("default").knobs:
@@ -75,6 +79,7 @@ recipe_run = recipe_config(
     final_protocol=False,
 )
 print("trials per network:", recipe_run.trials_per_network, "shared:", recipe_run.common_trials)
+print("polish generations after SANE:", recipe_run.polish_generations)
 
 # %% [markdown]
 # ## Comparing variants over seeds

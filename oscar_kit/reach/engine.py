@@ -45,13 +45,14 @@ from oscar_kit.reach.rules import (
 )
 from oscar_kit.world.arrays import some
 from oscar_kit.world.compiled import (
-    KERNEL_ALLOWED,
     KERNEL_CONFIRM,
     KERNEL_ILLEGAL,
     RUN_COLLISION,
     RUN_ILLEGAL,
     RUN_NONFINITE,
     RUN_STOPPED,
+    ArmKernel,
+    HandKernel,
 )
 from oscar_kit.world.contacts import BodyPoses, check_scene_index, concat_poses
 from oscar_kit.world.layout import PAPER_LAYOUT, add_noise, trial_noise_keys
@@ -109,12 +110,10 @@ def check_starts(
     """
     robot = world.robot
     kernel = world.kernel(rules.mode)
-    if kernel is not None and len(q):
-        # The compiled check of a zero move: a start it allows (within the limits, above the
-        # floor, no box within the broad-phase margin) passes the exact check below too.
-        _, _, _, code, _ = kernel.move(q, np.zeros((len(q), len(robot.controlled))), scene, False)
-        if np.all(code == KERNEL_ALLOWED):
-            return
+    # The compiled check of a zero move: starts it allows (within the limits, above the floor,
+    # nothing within the broad-phase margin) pass the exact check below too.
+    if kernel is not None and len(q) and kernel.starts_clear(q, scene):
+        return
     mover = world.motion(rules.mode)
     legal = mover.within_limits(q)
 
@@ -198,16 +197,15 @@ class Lockstep:
         self._noise_keys = (
             trial_noise_keys(self.layout, q0, target, sc) if self.layout.noisy else []
         )
-        #: The compiled move (hand mode with the paper's noise-free sensors, where it
-        #: applies), else ``None``: numpy.
-        self.kernel = world.kernel(rules.mode) if self.layout.is_paper else None
+        #: The compiled move where it applies, else ``None``: numpy. Hand mode: with the
+        #: paper's noise-free sensors (which it reads too); full arm: with any sensors (the
+        #: paper's noise-free ones read by the kernel, the others by numpy).
+        self.kernel: HandKernel | ArmKernel | None = None
+        if self.layout.is_paper or self._full_arm:
+            self.kernel = world.kernel(rules.mode)
         self._hand, self._camera, self._poses = self._poses_of(self._q)
         self.start_hand = self._hand.copy()
-        self._pairs = (
-            self.mover.pairs_to_check(self._poses)
-            if self._full_arm and self._poses is not None
-            else None
-        )
+        self._pairs = self._pairs_of(self._q, self._poses)
         self.record = record
         self._path_q: list[list[FloatArray]] = [[q0[i].copy()] for i in range(n)] if record else []
         self._path_hand: list[list[FloatArray]] = (
@@ -244,6 +242,13 @@ class Lockstep:
         hand, camera, _ = self._poses_of(q)
         return self._observe(idx, q, hand, camera)
 
+    def _pairs_of(self, q: FloatArray, poses: BodyPoses | None) -> IntArray | None:
+        """The self pairs trials starting at ``q`` need checked (full arm; ``poses`` those of
+        ``q`` if known), else ``None``."""
+        if not self._full_arm:
+            return None
+        return self.mover.pairs_to_check(self.contacts.body_poses(q) if poses is None else poses)
+
     def _poses_of(self, q: FloatArray) -> tuple[FloatArray, FloatArray | None, BodyPoses | None]:
         """Hand positions, camera frames and (numpy path) body poses of configurations ``q``."""
         if self.kernel is not None:
@@ -258,7 +263,7 @@ class Lockstep:
         if camera is None:  # body_poses(camera=True) always has it
             raise InvalidArgument("camera rotations are needed for the target offset")
         target = self.target[idx]
-        if self.kernel is not None:
+        if self.kernel is not None and self.layout.is_paper:
             offset_cm, sensors_cm = self.kernel.observe(hand, camera, target, self.scene[idx])
         else:
             offset_cm = capped_offsets_cm(camera_offsets_m(target - hand, camera))
@@ -317,7 +322,11 @@ class Lockstep:
         q_from = q[go]
         sc = self.scene[idx[go]]
         poses_to: BodyPoses | None = None
-        if self.kernel is not None:
+        if isinstance(self.kernel, ArmKernel):
+            q_to, hand_to, camera_to, code = self.kernel.move(
+                q_from, dq_arr[go], sc, self.rules.saturate, self._pairs
+            )
+        elif self.kernel is not None:
             q_to, hand_to, camera_to, code = self._kernel_move(q_from, dq_arr[go], sc)
         else:
             q_to = apply_moves(
@@ -407,8 +416,8 @@ class Lockstep:
             for row, i in enumerate(idx.tolist()):
                 self._path_q[i] = [q0[row].copy()]
                 self._path_hand[i] = [hand[row].copy()]
-        if self._full_arm and poses is not None:
-            extra = self.mover.pairs_to_check(poses)
+        extra = self._pairs_of(q0, poses)
+        if extra is not None:
             base = np.arange(0) if self._pairs is None else self._pairs
             self._pairs = np.union1d(base, extra).astype(np.int64)
         order = np.argsort(np.concatenate([self._idx, idx]), kind="stable")
@@ -423,9 +432,10 @@ class Lockstep:
     def _kernel_move(
         self, q_from: FloatArray, dq: FloatArray, scene: IntArray
     ) -> tuple[FloatArray, FloatArray, FloatArray, IntArray]:
-        """The compiled move; the boxes it flags are settled by python-fcl, as in numpy."""
+        """The compiled hand-mode move; the boxes it flags are settled by python-fcl, as in
+        numpy."""
         kernel = self.kernel
-        if kernel is None:  # only called with a kernel
+        if not isinstance(kernel, HandKernel):  # only called with the hand kernel
             raise InvalidArgument("no compiled move for this world")
         q_to, hand, camera, kcode, flags = kernel.move(q_from, dq, scene, self.rules.saturate)
         code = np.where(kcode == KERNEL_ILLEGAL, CODE_ILLEGAL, ALLOWED).astype(np.int64)
@@ -444,16 +454,16 @@ class Lockstep:
         loop (:meth:`~oscar_kit.world.compiled.HandKernel.run_networks`).
 
         Returns ``False`` (and changes nothing) where that loop does not apply: no compiled
-        move, a recorded batch, or networks that are not the 9-16-7 shape. The result equals
-        driving :meth:`step` with :func:`oscar_kit.network.forward` up to the rounding of the
-        forward pass (see :mod:`oscar_kit.rollout.batched`).
+        hand-mode move, a recorded batch, or networks that are not the 9-16-7 shape. The
+        result equals driving :meth:`step` with :func:`oscar_kit.network.forward` up to the
+        rounding of the forward pass (see :mod:`oscar_kit.rollout.batched`).
 
         Raises:
             ControllerError: A network's outputs are not finite.
         """
         kernel = self.kernel
         n = len(self.start_q)
-        if kernel is None or self.record or self._camera is None:
+        if not isinstance(kernel, HandKernel) or self.record or self._camera is None:
             return False
         if w_in.ndim != 3 or w_in.shape[0] != n or w_in.shape[2] != N_INPUTS:
             return False

@@ -29,6 +29,7 @@ from oscar_kit.reach.rules import ReachRules
 from oscar_kit.robot import Oscar6
 from oscar_kit.rollout.base import RolloutBackend, TrialBatch, check_networks
 from oscar_kit.scene import Scene, paper_scenes
+from oscar_kit.world.compiled import HandKernel
 from oscar_kit.world.contacts import BatchContacts, check_scene_index
 from oscar_kit.world.model import KernelChoice, World
 from oscar_kit.world.motion import MoveChecker
@@ -131,7 +132,7 @@ class BatchedBackend(RolloutBackend):
         whose cost is mostly per move of the whole batch): splitting a batch pays only then."""
         if not self.fused or not rules.sensors.is_paper:
             return False
-        return self.world.kernel(rules.mode) is not None
+        return isinstance(self.world.kernel(rules.mode), HandKernel)
 
     def tools(self, mode: Mode) -> tuple[BatchContacts, MoveChecker]:
         """The (cached) contact queries and move checker of a mode."""

@@ -1,35 +1,50 @@
-"""The hand-mode move, compiled (numba): kinematics, legality, the box broad phase, the sensors.
+"""The moves, compiled (numba): kinematics, legality, the box broad phase, the sensors.
 
 Why: a hand-mode move is a 3-joint forward kinematics, a floor test, a sphere-box test and six
 ray-box slab tests. As numpy on small batches each of these is a dozen array operations of a
 few microseconds of overhead each, so the lock-step loop spends most of its time dispatching;
 compiled, a move costs well under a microsecond per arm. :class:`HandKernel` is that move for
-:class:`~oscar_kit.reach.engine.Lockstep`; the numpy functions of :mod:`oscar_kit.world` stay
-the reference and the fallback (full-arm mode, scenes with non-box obstacles, chains with
-rotated joint placements, or no numba).
+:class:`~oscar_kit.reach.engine.Lockstep`. A full-arm move poses eight links and walks up to
+~30 sub-steps of them against the boxes, the floor and each other; :class:`ArmKernel` does that
+walk compiled (the kinematics, the sub-step count, the bounds on the motion of each link and
+pair, the interval search, the broad phase and the floor) and leaves python-fcl only the pairs
+within the broad-phase margin. The numpy functions of :mod:`oscar_kit.world` stay the reference
+and the fallback (scenes with non-box obstacles, chains with rotated joint placements, links
+that are not cylinders or spheres, or no numba).
 
-Equal to the numpy path bit for bit: every quantity is computed with the numpy code's
-operations in its order. Elementwise products and sums are plain IEEE operations (numba does
-not contract them into fused multiply-adds unless asked). Where the numpy code calls
-``matmul`` (the sensor rays in each box frame, the target offset in the camera frame), numpy
-sums the three products with fused multiply-adds in an order of its SIMD kernels; the kernel
-uses LLVM's ``fma`` in the same order. Because that order belongs to the numpy build and the
-CPU, :func:`hand_kernel` checks it on random data before the kernel is used and falls back to
-numpy if it differs. The exact narrow phase stays python-fcl: the kernel only flags the
-sphere-box pairs that come within the broad-phase margin, and the caller confirms them as the
-numpy path does.
+Equal to the numpy path bit for bit, both moves: every quantity is computed with the numpy
+code's operations in its order. Elementwise products and sums are plain IEEE operations (numba
+does not contract them into fused multiply-adds unless asked). Where the numpy code calls
+``matmul`` (the sensor rays in each box frame, the target offset in the camera frame, a
+full-arm move's travel that sets its sub-step count), numpy sums the products with fused
+multiply-adds in an order of its SIMD kernels; the kernels use LLVM's ``fma`` in the same
+order. Because that order belongs to the numpy build and the CPU, :func:`hand_kernel` and
+:func:`arm_kernel` check it on random data before a kernel is used and fall back to numpy if it
+differs. The exact narrow phase stays python-fcl: the kernels only flag the pairs that come
+within the broad-phase margin (the hand sphere and a box; in full-arm mode a link and a box, or
+two links that are not adjacent, at one sub-step), and python-fcl confirms them as in the numpy
+path, with the same poses. The outcome of every move (allowed, illegal, collision), and so the
+refused and the final configuration of every trial, is the numpy path's; the full-arm tests
+(``tests/test_compiled_arm.py``) require exact equality, not a tolerance. (The fused trial loop
+of :meth:`HandKernel.run_networks` is the exception: its forward pass rounds differently; see
+there.)
 """
 
 from __future__ import annotations
 
 import importlib
 import importlib.util
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.world.contacts import BROAD_MARGIN_M, BatchContacts
+from oscar_kit.errors import InvalidArgument
+from oscar_kit.reach.rules import CODE_COLLISION, CODE_ILLEGAL
+from oscar_kit.world.contacts import BROAD_MARGIN_M, FLOOR_SLACK_M, BatchContacts
+from oscar_kit.world.kinematics import ChainKinematics
+from oscar_kit.world.motion import ALLOWED, BRANCHING, SINGLES, SUBSTEP_M, MoveChecker
 from oscar_kit.world.sensors import SENSOR_DIRECTIONS, BatchSensors
 
 FloatArray = npt.NDArray[np.float64]
@@ -41,6 +56,11 @@ KERNEL_ALLOWED = -1
 KERNEL_ILLEGAL = 1
 #: The hand comes within the broad-phase margin of a box: python-fcl decides.
 KERNEL_CONFIRM = -2
+#: The full-arm walk outgrew its buffers: the numpy walk decides.
+KERNEL_FALLBACK = -3
+#: Shape kinds of :class:`ArmKernel`'s bodies.
+SHAPE_CYLINDER = 0
+SHAPE_SPHERE = 1
 
 #: How a trial of :meth:`HandKernel.run_networks`'s compiled loop ended.
 RUN_STOPPED = 1
@@ -59,6 +79,11 @@ def _k() -> Any:
     return importlib.import_module("oscar_kit.world._kernels")
 
 
+def _k_arm() -> Any:
+    """The module of the full-arm move's numba functions (imported on first use)."""
+    return importlib.import_module("oscar_kit.world._arm_kernels")
+
+
 def row_norms(d: FloatArray) -> FloatArray | None:
     """Per row of ``d`` (n, 3), ``float(np.linalg.norm(d[i]))`` bit for bit; ``None`` where
     the compiled version cannot promise that (no numba, or this numpy sums differently)."""
@@ -69,34 +94,31 @@ def row_norms(d: FloatArray) -> FloatArray | None:
     return out
 
 
-class HandKernel:
-    """The compiled hand-mode move for one :class:`~oscar_kit.world.model.World`.
+def _writable(a: npt.ArrayLike, dtype: npt.DTypeLike) -> Any:
+    """``a`` as a C-contiguous, writable array of ``dtype`` (copied only if it is not one):
+    numba compiles a kernel anew for read-only arrays."""
+    return np.require(a, dtype=dtype, requirements=["C", "W"])
+
+
+def _chain_arrays(kin: ChainKinematics) -> tuple[IntArray, IntArray, FloatArray]:
+    """The chain of aligned joints as arrays: parents, axes (0, 1, 2) and translations [m]."""
+    joints = kin._joints
+    return (
+        np.array([jt.parent for jt in joints], dtype=np.int64),
+        np.array([jt.axis for jt in joints], dtype=np.int64),
+        np.array([jt.translation for jt in joints], dtype=np.float64),
+    )
+
+
+class _Observer:
+    """What a compiled move observes with: the six hand sensors' boxes and rays in every scene
+    (:class:`~oscar_kit.world.sensors.BatchSensors` as arrays) and the target offset's cap.
 
     Args:
-        contacts: The world's hand-mode contacts (their kinematics, hand body and boxes).
         sensors: The world's sensors.
     """
 
-    def __init__(self, contacts: BatchContacts, sensors: BatchSensors) -> None:
-        kin = contacts.kin
-        joints = kin._joints
-        self.parents = np.array([jt.parent for jt in joints], dtype=np.int64)
-        self.axes = np.array([jt.axis for jt in joints], dtype=np.int64)
-        self.trans = np.array([jt.translation for jt in joints], dtype=np.float64)
-        att = contacts.attachments[contacts.hand_body()]
-        self.joint = int(att.joint)
-        self.upto = int(max(contacts._upto, contacts._camera.joint))
-        self.offset = np.asarray(att.placements[0][1], dtype=np.float64).copy()
-        self.radius = float(contacts.capsule_radius[contacts.hand_body()])
-        robot = contacts.robot
-        self.ctrl = np.array(robot.controlled, dtype=np.int64)
-        self.lower = np.asarray(robot.lower, dtype=np.float64).copy()
-        self.upper = np.asarray(robot.upper, dtype=np.float64).copy()
-        boxes = contacts.boxes
-        self.floor = np.asarray(contacts.floor, dtype=np.bool_).copy()
-        self.center = np.ascontiguousarray(boxes.center)
-        self.brot = np.ascontiguousarray(boxes.rotation)
-        self.half = np.ascontiguousarray(boxes.half)
+    def __init__(self, sensors: BatchSensors) -> None:
         sb = sensors.boxes
         self.s_center = np.ascontiguousarray(sb.center)
         self.s_rot = np.ascontiguousarray(sb.rotation)
@@ -107,23 +129,6 @@ class HandKernel:
         self.offsets = np.ascontiguousarray(sensors._offsets, dtype=np.float64)
         self.dirs_z = np.ascontiguousarray(SENSOR_DIRECTIONS[:, 2], dtype=np.float64)
         self.range_cm = float(sensors.range_cm)
-
-    def poses(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Hand positions (n, 3) [m] and camera frames (n, 3, 3) of configurations (n, nq)."""
-        n = len(q)
-        hand, camera = np.empty((n, 3)), np.empty((n, 3, 3))
-        _k()._hand_poses(
-            np.ascontiguousarray(q),
-            self.parents,
-            self.axes,
-            self.trans,
-            self.upto,
-            self.joint,
-            self.offset,
-            hand,
-            camera,
-        )
-        return hand, camera
 
     def observe(
         self, hand: FloatArray, camera: FloatArray, target: FloatArray, scene: IntArray
@@ -152,6 +157,57 @@ class HandKernel:
             sensors_cm,
         )
         return offset_cm, sensors_cm
+
+
+class HandKernel(_Observer):
+    """The compiled hand-mode move for one :class:`~oscar_kit.world.model.World`.
+
+    Args:
+        contacts: The world's hand-mode contacts (their kinematics, hand body and boxes).
+        sensors: The world's sensors.
+    """
+
+    def __init__(self, contacts: BatchContacts, sensors: BatchSensors) -> None:
+        super().__init__(sensors)
+        self.parents, self.axes, self.trans = _chain_arrays(contacts.kin)
+        att = contacts.attachments[contacts.hand_body()]
+        self.joint = int(att.joint)
+        self.upto = int(max(contacts._upto, contacts._camera.joint))
+        self.offset = np.asarray(att.placements[0][1], dtype=np.float64).copy()
+        self.radius = float(contacts.capsule_radius[contacts.hand_body()])
+        robot = contacts.robot
+        self.ctrl = np.array(robot.controlled, dtype=np.int64)
+        self.lower = np.asarray(robot.lower, dtype=np.float64).copy()
+        self.upper = np.asarray(robot.upper, dtype=np.float64).copy()
+        boxes = contacts.boxes
+        self.floor = np.asarray(contacts.floor, dtype=np.bool_).copy()
+        self.center = np.ascontiguousarray(boxes.center)
+        self.brot = np.ascontiguousarray(boxes.rotation)
+        self.half = np.ascontiguousarray(boxes.half)
+
+    def poses(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Hand positions (n, 3) [m] and camera frames (n, 3, 3) of configurations (n, nq)."""
+        n = len(q)
+        hand, camera = np.empty((n, 3)), np.empty((n, 3, 3))
+        _k()._hand_poses(
+            np.ascontiguousarray(q),
+            self.parents,
+            self.axes,
+            self.trans,
+            self.upto,
+            self.joint,
+            self.offset,
+            hand,
+            camera,
+        )
+        return hand, camera
+
+    def starts_clear(self, q: FloatArray, scene: IntArray) -> bool:
+        """Whether every configuration of ``q`` is certainly a legal, free start (within the
+        limits, above the floor, no box within the broad-phase margin); ``False`` leaves the
+        exact check to the caller."""
+        zero = np.zeros((len(q), len(self.ctrl)))
+        return bool(np.all(self.move(q, zero, scene, False)[3] == KERNEL_ALLOWED))
 
     def move(
         self, q_from: FloatArray, dq: FloatArray, scene: IntArray, saturate: bool
@@ -351,18 +407,303 @@ def hand_kernel(contacts: BatchContacts, sensors: BatchSensors) -> HandKernel | 
     return HandKernel(contacts, sensors)
 
 
+class ArmKernel(_Observer):
+    """The compiled full-arm move for one :class:`~oscar_kit.world.model.World`.
+
+    The kernel applies the moves, poses every link at the end configuration, and walks each
+    move's sub-steps as :meth:`MoveChecker.check <oscar_kit.world.motion.MoveChecker.check>`
+    does (the same sub-step count and configurations, the same bounds and broad phase); the
+    floor is decided in the kernel, and the (body, box) and self pairs it keeps within the
+    broad-phase margin are settled by python-fcl, earliest sub-step first, as in numpy.
+
+    Args:
+        mover: The world's full-arm move rule (its contacts, lever arms and bounds).
+        sensors: The world's sensors.
+    """
+
+    #: Intervals the walk of one move may hold at once before the numpy walk takes it over
+    #: (the depth-first search holds at most ~5 per halving of the sub-steps).
+    stack_depth = 512
+
+    def __init__(self, mover: MoveChecker, sensors: BatchSensors) -> None:
+        super().__init__(sensors)
+        contacts = mover.contacts
+        if contacts._offsets is None or mover.lever_arms_m is None:
+            raise InvalidArgument("the compiled full-arm move needs a full-arm move rule")
+        self.mover, self.contacts = mover, contacts
+        parents, axes, trans = _chain_arrays(contacts.kin)
+        body_joint = np.array([a.joint for a in contacts.attachments], dtype=np.int64)
+
+        def f64(a: npt.ArrayLike) -> FloatArray:
+            return _writable(a, dtype=np.float64)
+
+        self.chain = (
+            parents,
+            axes,
+            trans,
+            body_joint,
+            f64(contacts._offsets),
+            f64(contacts.half_length),
+        )
+        self.upto = int(max(contacts._upto, contacts._camera.joint))
+        self.hand_body = int(contacts.hand_body())
+        self.cam_joint = int(contacts._camera.joint)
+        kind = [SHAPE_SPHERE if k == "sphere" else SHAPE_CYLINDER for k in contacts._kinds]
+        self.shapes = (
+            np.array(kind, dtype=np.int64),
+            f64(contacts._cyl_r),
+            f64(contacts._cyl_half),
+            f64(contacts.bound_radius),
+            f64(contacts.capsule_radius),
+            _writable(contacts._pair_a, dtype=np.int64),
+            _writable(contacts._pair_b, dtype=np.int64),
+        )
+        self.floor_checked = np.asarray(contacts.floor_checked, dtype=np.bool_).copy()
+        b = contacts.boxes
+        self.boxes = (f64(b.center), f64(b.rotation), f64(b.half), f64(b.radius))
+        self.box_valid = _writable(b.index >= 0, dtype=np.bool_)
+        self.floor = np.asarray(contacts.floor, dtype=np.bool_).copy()
+        self.lever = f64(mover.lever_arms_m)
+        self.rho, self.rho_pair = f64(mover.rho), f64(mover.rho_pair)
+        self.consts = (BROAD_MARGIN_M, FLOOR_SLACK_M, SUBSTEP_M, BRANCHING, SINGLES)
+        #: Pairs one sub-step can keep: every (body, box) and every self pair.
+        self.n_candidates = contacts.n_bodies * b.center.shape[1] + len(contacts.self_pairs)
+        robot = contacts.robot
+        self.ctrl = np.array(robot.controlled, dtype=np.int64)
+        self.lower = f64(robot.lower).copy()
+        self.upper = f64(robot.upper).copy()
+
+    def poses(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Hand positions (n, 3) [m] and camera frames (n, 3, 3) of configurations (n, nq)."""
+        n = len(q)
+        hand, camera = np.empty((n, 3)), np.empty((n, 3, 3))
+        _k_arm()._arm_poses(
+            _writable(q, dtype=np.float64),
+            self.chain,
+            self.upto,
+            self.hand_body,
+            self.cam_joint,
+            hand,
+            camera,
+        )
+        return hand, camera
+
+    def walk(
+        self,
+        q_from: FloatArray,
+        dq: FloatArray,
+        scene: IntArray,
+        saturate: bool,
+        pairs: IntArray | None = None,
+        start: IntArray | None = None,
+    ) -> tuple[FloatArray, FloatArray, FloatArray, IntArray, _Walked]:
+        """The compiled part of :meth:`move`: ``(q_to, hand, camera, code, walked)`` with the
+        kernel codes of ``_arm_kernels._arm_move``, walking from sub-step ``start`` (1 if
+        ``None``) with the self pairs ``pairs`` (all if ``None``)."""
+        n = len(q_from)
+        nb = self.contacts.n_bodies
+        pair_on = np.zeros(len(self.contacts.self_pairs), dtype=np.bool_)
+        pair_on[slice(None) if pairs is None else np.asarray(pairs, dtype=np.int64)] = True
+        first = np.ones(n, dtype=np.int64) if start is None else start
+        q_to = np.empty((n, q_from.shape[1]))
+        hand, camera = np.empty((n, 3)), np.empty((n, 3, 3))
+        code = np.empty(n, dtype=np.int64)
+        walked = _Walked(
+            np.empty(n, dtype=np.int64),
+            np.empty(n, dtype=np.int64),
+            np.empty(n, dtype=np.int64),
+            np.empty((n, self.n_candidates, 3), dtype=np.int64),
+            np.empty((n, nb, 3, 3)),
+            np.empty((n, nb, 3)),
+        )
+        _k_arm()._arm_move(
+            _writable(q_from, dtype=np.float64),
+            _writable(dq, dtype=np.float64),
+            _writable(scene, dtype=np.int64),
+            _writable(first, dtype=np.int64),
+            pair_on,
+            bool(saturate),
+            self.ctrl,
+            self.lower,
+            self.upper,
+            self.chain,
+            self.upto,
+            self.hand_body,
+            self.cam_joint,
+            self.shapes,
+            self.floor_checked,
+            self.boxes,
+            self.box_valid,
+            self.floor,
+            self.lever,
+            self.rho,
+            self.rho_pair,
+            (*self.consts, int(self.stack_depth)),
+            q_to,
+            hand,
+            camera,
+            code,
+            walked.nsub,
+            walked.at,
+            walked.ncand,
+            walked.cand,
+            walked.rotation,
+            walked.translation,
+        )
+        return q_to, hand, camera, code, walked
+
+    def starts_clear(self, q: FloatArray, scene: IntArray) -> bool:
+        """Whether every configuration of ``q`` is certainly a legal, free start (within the
+        limits, above the floor, nothing within the broad-phase margin, every self pair
+        checked); ``False`` leaves the exact check to the caller."""
+        zero = np.zeros((len(q), len(self.ctrl)))
+        return bool(np.all(self.walk(q, zero, scene, False)[3] == KERNEL_ALLOWED))
+
+    def move(
+        self,
+        q_from: FloatArray,
+        dq: FloatArray,
+        scene: IntArray,
+        saturate: bool,
+        pairs: IntArray | None = None,
+    ) -> tuple[FloatArray, FloatArray, FloatArray, IntArray]:
+        """Apply and check moves: ``(q_to, hand, camera, code)``, ``code`` the outcome code of
+        :meth:`MoveChecker.check <oscar_kit.world.motion.MoveChecker.check>` (``ALLOWED``,
+        ``CODE_ILLEGAL`` or ``CODE_COLLISION``) for the self pairs ``pairs`` (all if ``None``).
+
+        The kernel walks each move to its first sub-step that is below the floor (illegal) or
+        has pairs within the broad-phase margin; python-fcl settles those pairs (a collision
+        if it confirms one), and the moves it clears walk on from the next sub-step.
+        """
+        q_to, hand, camera, kcode, walked = self.walk(q_from, dq, scene, saturate, pairs)
+        code = np.where(kcode == KERNEL_ILLEGAL, CODE_ILLEGAL, ALLOWED).astype(np.int64)
+        rows, kc = np.arange(len(q_from)), kcode
+        while True:
+            confirm = np.flatnonzero(kc == KERNEL_CONFIRM)
+            fallback = rows[kc == KERNEL_FALLBACK]
+            if len(fallback):
+                c = self.contacts
+                code[fallback] = self.mover.check(
+                    q_from[fallback],
+                    q_to[fallback],
+                    c.body_poses(q_from[fallback]),
+                    c.body_poses(q_to[fallback]),
+                    scene[fallback],
+                    pairs,
+                )
+            if not len(confirm):
+                return q_to, hand, camera, code
+            touching = self._touching(scene[rows[confirm]], walked, confirm)
+            code[rows[confirm[touching]]] = CODE_COLLISION
+            again = confirm[~touching]
+            if not len(again):
+                return q_to, hand, camera, code
+            rows, start = rows[again], walked.at[again] + 1
+            _, _, _, kc, walked = self.walk(
+                q_from[rows], dq[rows], scene[rows], saturate, pairs, start
+            )
+            code[rows] = np.where(kc == KERNEL_ILLEGAL, CODE_ILLEGAL, ALLOWED)
+
+    def _touching(self, scene: IntArray, walked: _Walked, confirm: IntArray) -> BoolArray:
+        """Per move ``confirm`` (rows of ``walked``), whether python-fcl confirms one of the
+        pairs the kernel kept at its sub-step, with the bodies' poses there."""
+        checkers, pairs = self.contacts.checkers, self.contacts.self_pairs
+        index = self.contacts.boxes.index
+        out = np.zeros(len(confirm), dtype=np.bool_)
+        for i, r in enumerate(confirm.tolist()):
+            s = int(scene[i])
+            rot, pos = walked.rotation[r], walked.translation[r]
+            for kind, item, box in walked.cand[r, : walked.ncand[r]].tolist():
+                if kind == 0:
+                    hit = checkers[s].body_touches_obstacle(
+                        item, int(index[s, box]), rot[item], pos[item]
+                    )
+                else:
+                    a, b = pairs[item]
+                    hit = checkers[s].bodies_touch(item, rot[a], pos[a], rot[b], pos[b])
+                if hit:
+                    out[i] = True
+                    break
+        return out
+
+
+@dataclass(frozen=True)
+class _Walked:
+    """Where the kernel's walk of each move stopped: its sub-step count, the sub-step it
+    stopped at, and there the pairs for python-fcl and the bodies' poses."""
+
+    nsub: IntArray
+    at: IntArray
+    ncand: IntArray
+    cand: IntArray  # (n, pairs, 3): kind (0 body-box, 1 self pair), body or pair, box slot
+    rotation: FloatArray  # (n, bodies, 3, 3)
+    translation: FloatArray  # (n, bodies, 3)
+
+
+def supported_arm(mover: MoveChecker) -> bool:
+    """Whether the compiled full-arm move covers this world (else the numpy path runs): box
+    obstacles, an arm of axis-aligned joints without rotated placements, cylinder and sphere
+    links each attached to its joint by one translation, and a camera frame that is not
+    rotated against its joint."""
+    contacts = mover.contacts
+    if not HAVE_NUMBA or contacts.mode != "full_arm" or mover.lever_arms_m is None:
+        return False
+    if any(meshes for meshes in contacts.boxes.meshes):
+        return False
+    if any(jt.axis < 0 or jt.rotation is not None for jt in contacts.kin._joints):
+        return False
+    if contacts._offsets is None or any(k not in ("cylinder", "sphere") for k in contacts._kinds):
+        return False
+    return all(r is None for r, _ in contacts._camera.placements)
+
+
+def _travel_matches(mover: MoveChecker) -> bool:
+    """Whether this numpy build sums :meth:`MoveChecker.substeps`'s travel as the kernel does
+    (fused multiply-adds in joint order)."""
+    lever = mover.lever_arms_m
+    if lever is None:
+        return False
+    key = f"travel {lever.tolist()}"
+    if key not in _CHECKED:
+        rng = np.random.default_rng(2024)
+        adq = np.abs(rng.normal(size=(256, len(lever)))) * rng.uniform(1e-4, 1.0, size=(256, 1))
+        adq[::5, 0] = 0.0
+        want = np.matmul(adq[:, None, :], lever[:, None])[:, 0, 0]
+        got = np.empty(len(adq))
+        for r, row in enumerate(adq):
+            acc = float(row[0] * lever[0])
+            for k in range(1, len(lever)):
+                acc = _fma_py(float(row[k]), float(lever[k]), acc)
+            got[r] = acc
+        _CHECKED[key] = bool(np.array_equal(got, want))
+    return _CHECKED[key]
+
+
+def arm_kernel(mover: MoveChecker, sensors: BatchSensors) -> ArmKernel | None:
+    """The compiled move for this world in full-arm mode, or ``None`` where numpy must run."""
+    if not supported_arm(mover) or not _sums_match() or not _travel_matches(mover):
+        return None
+    return ArmKernel(mover, sensors)
+
+
 __all__ = [
     "HAVE_NUMBA",
     "KERNEL_ALLOWED",
     "KERNEL_CONFIRM",
+    "KERNEL_FALLBACK",
     "KERNEL_ILLEGAL",
     "RUN_COLLISION",
     "RUN_ILLEGAL",
     "RUN_MAX_MOVES",
     "RUN_NONFINITE",
     "RUN_STOPPED",
+    "SHAPE_CYLINDER",
+    "SHAPE_SPHERE",
+    "ArmKernel",
     "HandKernel",
+    "arm_kernel",
     "hand_kernel",
     "row_norms",
     "supported",
+    "supported_arm",
 ]

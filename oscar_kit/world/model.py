@@ -18,7 +18,7 @@ from oscar_kit.collision import CollisionChecker, Mode, check_mode
 from oscar_kit.errors import InvalidArgument, check_choice
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import Scene
-from oscar_kit.world.compiled import HandKernel, hand_kernel
+from oscar_kit.world.compiled import ArmKernel, HandKernel, arm_kernel, hand_kernel
 from oscar_kit.world.contacts import BatchContacts
 from oscar_kit.world.kinematics import ChainKinematics
 from oscar_kit.world.layout import LayoutSensors, SensorLayout
@@ -38,9 +38,10 @@ class World:
         scenes: The scenes, indexed by the ``scene`` arguments of the queries.
         checkers: Prebuilt python-fcl checkers per mode, one per scene (built when needed
             otherwise).
-        kernel: ``"auto"`` (the compiled hand-mode move of :mod:`oscar_kit.world.compiled`
-            where it applies, numpy elsewhere), ``"numpy"`` (always the numpy reference) or
-            ``"compiled"`` (require the compiled move in hand mode; raise if it cannot run).
+        kernel: ``"auto"`` (the compiled moves of :mod:`oscar_kit.world.compiled`, hand and
+            full arm, where they apply; numpy elsewhere), ``"numpy"`` (always the numpy
+            reference) or ``"compiled"`` (require the compiled move of the mode asked for;
+            raise if it cannot run).
     """
 
     def __init__(
@@ -53,7 +54,7 @@ class World:
     ) -> None:
         check_choice("kernel", kernel, KERNELS)
         self.kernel_choice: KernelChoice = kernel
-        self._kernels: dict[Mode, HandKernel | None] = {}
+        self._kernels: dict[Mode, HandKernel | ArmKernel | None] = {}
         self.robot = robot
         self.scenes = tuple(scenes)
         if not self.scenes:
@@ -96,24 +97,34 @@ class World:
             self._motion[mode] = MoveChecker(contacts)
         return self._motion[mode]
 
-    def kernel(self, mode: Mode) -> HandKernel | None:
+    def kernel(self, mode: Mode) -> HandKernel | ArmKernel | None:
         """The compiled move of ``mode``, or ``None`` where the numpy path runs.
+
+        Hand mode: :class:`~oscar_kit.world.compiled.HandKernel`; full arm:
+        :class:`~oscar_kit.world.compiled.ArmKernel`.
 
         Raises:
             DependencyNotInstalled: ``kernel="compiled"`` and the compiled move cannot run
                 (no numba, or a world it does not cover).
         """
-        if self.kernel_choice == "numpy" or mode != "hand":
+        check_mode(mode)
+        if self.kernel_choice == "numpy":
             return None
         if mode not in self._kernels:
-            self._kernels[mode] = hand_kernel(self.contacts(mode), self.sensors)
-            if self._kernels[mode] is None and self.kernel_choice == "compiled":
-                from oscar_kit.errors import DependencyNotInstalled
+            kernel: HandKernel | ArmKernel | None
+            if mode == "hand":
+                kernel = hand_kernel(self.contacts(mode), self.sensors)
+            else:
+                kernel = arm_kernel(self.motion(mode), self.sensors)
+            self._kernels[mode] = kernel
+        if self._kernels[mode] is None and self.kernel_choice == "compiled":
+            from oscar_kit.errors import DependencyNotInstalled
 
-                raise DependencyNotInstalled(
-                    "the compiled move needs numba (pip install numba) and a hand-mode world of "
-                    "boxes on an arm of axis-aligned joints; use kernel='auto' or 'numpy'"
-                )
+            links = "" if mode == "hand" else " with cylinder and sphere links"
+            raise DependencyNotInstalled(
+                f"the compiled {mode} move needs numba (pip install numba) and a world of "
+                f"boxes on an arm of axis-aligned joints{links}; use kernel='auto' or 'numpy'"
+            )
         return self._kernels[mode]
 
 

@@ -14,7 +14,9 @@ from oscar_kit.errors import DependencyNotInstalled
 from oscar_kit.evaluation import protocol_trials
 from oscar_kit.rollout import BatchedBackend, BatchResult
 from oscar_kit.world import World
-from oscar_kit.world.compiled import HAVE_NUMBA, row_norms
+from oscar_kit.world.compiled import HAVE_NUMBA, ArmKernel, row_norms
+
+from .corpus import check_protocol_corpus
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 
@@ -55,29 +57,7 @@ def test_fused_loop_equals_the_step_loop_to_rounding(
     robot, backends, fused, joint_limits: str
 ) -> None:
     numpy_path, _ = backends
-    for seed in (0, 1):
-        trials = protocol_batch(robot, seed=seed)
-        w_in, w_out = moving_networks(np.random.default_rng(3 + seed), len(trials))
-        want = numpy_path.run(w_in, w_out, trials, mode="hand", joint_limits=joint_limits)
-        got = fused.run(w_in, w_out, trials, mode="hand", joint_limits=joint_limits)
-        _equal_to_rounding(got, want)
-        counts = want.counts()
-        assert counts["collision"] > 20 and counts["illegal"] > 20 and counts["max_moves"] > 20
-    # SANE's initial networks (wide weights, many stops) and the shipped ones.
-    trials = protocol_batch(robot, seed=2)
-    from oscar_kit.bench.workloads import random_networks
-
-    w_in, w_out = random_networks(np.random.default_rng(9), len(trials))
-    want = numpy_path.run(w_in, w_out, trials, mode="hand", joint_limits=joint_limits)
-    assert want.counts()["stopped"] > 50
-    _equal_to_rounding(fused.run(w_in, w_out, trials, mode="hand", joint_limits=joint_limits), want)
-    for stage in ("primary", "secondary"):
-        net = ok.load_pretrained(stage, mode="hand")
-        rules = net.rules.replace(mode="hand", joint_limits=joint_limits)
-        _equal_to_rounding(
-            fused.run(net.w_in, net.w_out, trials, rules),
-            numpy_path.run(net.w_in, net.w_out, trials, rules),
-        )
+    check_protocol_corpus(robot, numpy_path, fused, "hand", joint_limits, _equal_to_rounding)
 
 
 def test_fused_loop_stops_on_non_finite_outputs(robot, fused) -> None:
@@ -131,10 +111,13 @@ def test_stopping_networks_and_batches_of_one(robot, backends) -> None:
         _identical(compiled.run(w_in[i], w_out[i], one, mode="hand"), want.take([i]))
 
 
-def test_task_episodes_equal_with_any_controller(robot) -> None:
+@pytest.mark.parametrize("mode", ["hand", "full_arm"])
+def test_task_episodes_equal_with_any_controller(robot, mode: str) -> None:
+    """Recorded episodes of both compiled moves (the refused configuration and its contacts
+    included)."""
     scene = ok.paper_scene(4)
-    fast = ok.ReachTask(robot, scene, kernel="compiled")
-    slow = ok.ReachTask(robot, scene, kernel="numpy")
+    fast = ok.ReachTask(robot, scene, mode=mode, kernel="compiled")
+    slow = ok.ReachTask(robot, scene, mode=mode, kernel="numpy")
     dls = DLSController(robot)
     trials, _ = protocol_trials(robot, 0, placements=[4], scenes=[scene])
     outcomes = set()
@@ -148,6 +131,9 @@ def test_task_episodes_equal_with_any_controller(robot) -> None:
             b.score,
             b.final_distance_cm,
         )
+        assert (a.blocked_q is None) == (b.blocked_q is None)
+        if b.blocked_q is not None:
+            np.testing.assert_array_equal(a.blocked_q, b.blocked_q)
         assert a.contacts == b.contacts
         outcomes.add(a.outcome)
     assert len(outcomes) >= 2
@@ -157,7 +143,8 @@ def test_where_the_compiled_move_does_not_apply(robot) -> None:
     ball = ok.Scene([__import__("trimesh").creation.icosphere(radius=0.1)], floor=True)
     auto = World(robot, [ball])
     assert auto.kernel("hand") is None  # a mesh obstacle: the numpy path runs
-    assert World(robot, [ok.paper_scene(0)]).kernel("full_arm") is None
+    # Full-arm mode has its own compiled move (tests/test_compiled_arm.py).
+    assert isinstance(World(robot, [ok.paper_scene(0)]).kernel("full_arm"), ArmKernel)
     assert World(robot, [ok.paper_scene(0)], kernel="numpy").kernel("hand") is None
     with pytest.raises(DependencyNotInstalled, match="kernel='auto'"):
         World(robot, [ball], kernel="compiled").kernel("hand")

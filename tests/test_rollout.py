@@ -50,6 +50,8 @@ from oscar_kit.world.geometry import (
 from oscar_kit.world.kinematics import ChainKinematics, pinocchio_joint_transforms
 from oscar_kit.world.sensors import BatchSensors
 
+from .corpus import scene_trials
+
 ROLLOUT_MODULES = [
     "oscar_kit.rollout",
     "oscar_kit.world.arrays",
@@ -556,17 +558,7 @@ def _custom_scenes() -> list[ok.Scene]:
 def test_custom_scenes_equal_serial(robot: ok.Oscar6, mode: str) -> None:
     """Several boxes, a mesh obstacle (the serial fallbacks) and no floor."""
     scenes = _custom_scenes()
-    targets = ok.paper_targets().test
-    rng = np.random.default_rng(31)
-    placement, starts, goals = [], [], []
-    for k, scene in enumerate(scenes):
-        sampler = ok.ReachTask(robot, scene, "full_arm")
-        for target in targets[:25]:
-            if sampler.valid_target(target):
-                placement.append(k)
-                starts.append(sampler.sample_start(rng))
-                goals.append(target)
-    batch = TrialBatch(np.array(placement), np.array(starts), np.array(goals))
+    batch = scene_trials(robot, scenes, np.random.default_rng(31), n_targets=25)
     w_in, w_out = moving_networks(np.random.default_rng(32), len(batch))
     kwargs = {"mode": mode, "step_limit_deg": 5.0, "max_moves": 15}
     want = SerialBackend(robot, scenes).run(w_in, w_out, batch, **kwargs)

@@ -7,9 +7,12 @@ the network's forward pass on the observation, the joint update, the legality ch
 collision check (hand sphere, or the whole arm with its sub-steps) and the six sensors.
 
 Engines: ``serial`` (one trial at a time, numpy world), ``batched`` (lock-step, numpy world: the
-reference), ``compiled`` (the fused compiled loop of :mod:`oscar_kit.world.compiled`: each
-whole trial, network included, in one compiled loop, equal to the numpy path to rounding; in
-full-arm mode, where the compiled move does not apply, it is not measured) and ``mujoco``.
+reference), ``compiled`` (:class:`~oscar_kit.rollout.batched.BatchedBackend` with
+``kernel="compiled"``: in hand mode the fused compiled loop of :mod:`oscar_kit.world.compiled`,
+each whole trial, network included, in one compiled loop, equal to the numpy path to rounding;
+in full-arm mode the lock-step loop with numpy's forward pass and the compiled full-arm move,
+:class:`~oscar_kit.world.compiled.ArmKernel`, equal to the numpy path bit for bit) and
+``mujoco``.
 
 The workload: ``n_trials`` trials in paper placement 2 (training targets valid there, seeded
 starts, :func:`~oscar_kit.bench.workloads.single_scene_batch`), the box MuJoCo's model gets,
@@ -58,7 +61,7 @@ TARGETS = {
         "compiled_over_batched": 4.0,
         "compiled_over_mujoco": 20.0,
     },
-    "full_arm": {"batched_over_mujoco": 5.0},
+    "full_arm": {"batched_over_mujoco": 5.0, "compiled_over_mujoco": 5.0},
 }
 
 
@@ -132,7 +135,8 @@ def run_bench(
     out_note: str | None = None
     try:
         compiled = BatchedBackend(robot, kernel="compiled")
-        compiled.world.kernel("hand")
+        for mode in checked:
+            compiled.world.kernel(mode)
     except DependencyNotInstalled as exc:
         compiled, out_note = None, str(exc)
     mujoco_note: str | None = None
@@ -158,7 +162,7 @@ def run_bench(
                 ),
                 "batched": partial(batched.run, w_in, w_out, trials, mode=mode, step_limit_deg=5.0),
             }
-            if compiled is not None and mode == "hand":
+            if compiled is not None:
                 engines["compiled"] = partial(
                     compiled.run, w_in, w_out, trials, mode=mode, step_limit_deg=5.0
                 )
@@ -197,8 +201,9 @@ def run_bench(
                 entry["compiled_moves_per_s"] = med["compiled"]
                 entry["compiled_over_batched"] = med["compiled"] / med["batched"]
                 fused, ref = results["compiled"], results["batched"]
-                # The fused loop's stated tolerance (oscar_kit.rollout.batched): every outcome
-                # and move count, configurations to 1e-9 rad.
+                # The stated tolerance (the fused loop's, oscar_kit.rollout.batched; the
+                # full-arm move is bit-exact, within it): every outcome and move count,
+                # configurations to 1e-9 rad.
                 entry["compiled_equals_batched"] = bool(
                     np.array_equal(fused.outcome, ref.outcome)
                     and np.array_equal(fused.moves, ref.moves)
@@ -206,6 +211,10 @@ def run_bench(
                 )
                 entry["compiled_max_q_difference_rad"] = float(
                     np.max(np.abs(fused.final_q - ref.final_q), initial=0.0)
+                )
+                entry["compiled_identical_to_batched"] = all(
+                    np.array_equal(getattr(fused, f), getattr(ref, f))
+                    for f in ("outcome", "moves", "final_q", "score", "final_distance_cm")
                 )
             if "mujoco" in med:
                 entry["batched_over_mujoco"] = med["batched"] / med["mujoco"]

@@ -245,9 +245,9 @@ RECIPES: dict[str, Recipe] = {
                         "polish_generations",
                         0,
                         "beyond the paper",
-                        "no polish in full-arm mode yet: its rollouts run on the numpy "
-                        "lock-step loop (not compiled), where 600 polish generations would "
-                        "take about 50 minutes a run.",
+                        "no polish in full-arm mode yet: its trials step through the "
+                        "lock-step loop with numpy forward passes (hand mode runs each trial "
+                        "in one fused compiled loop), which makes a polish many times slower.",
                     ),
                 ),
             ),

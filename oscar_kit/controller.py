@@ -37,6 +37,14 @@ TARGET_CAP_CM = 10.0
 #: Size of the network input: 3 capped target offsets + 6 sensors.
 N_INPUTS = 9
 #: Step limits of the two stages [deg].
+#: Activations within this of a decision threshold (a direction unit's 0, the override's 0)
+#: count as undecided: the joint does not turn, the arm is not stopped. A linear unit fed only
+#: by saturated hidden units sums to a few 1e-16 whose sign is the rounding of its floating-point
+#: implementation (numpy's tanh and a compiled logistic differ in the last bit), so without a
+#: dead band the same network would take other moves on other back-ends. Real activations are
+#: of order 1; 1e-9 is far above any rounding of them and far below any decision they make.
+DEAD_BAND = 1e-9
+
 PRIMARY_STEP_DEG = 5.0
 SECONDARY_STEP_DEG = 1.0
 
@@ -183,7 +191,8 @@ def decode_action(outputs: npt.ArrayLike, step_limit_rad: float) -> Action:
 
     ``[dir1, mag1, dir2, mag2, dir3, mag3, override]``: joint *i* moves by
     ``sign(dir_i) * mag_i * step_limit`` with ``mag_i`` in [0, 1] (values outside are clipped,
-    as a sigmoid unit never produces them); ``override > 0`` stops the arm.
+    as a sigmoid unit never produces them); ``override > 0`` stops the arm. A direction or
+    override activation within :data:`DEAD_BAND` of 0 counts as 0 (no turn, no stop).
 
     Raises:
         ControllerError: Wrong shape or non-finite values.
@@ -208,8 +217,10 @@ def decode_actions(
 
     The rule of :func:`decode_action` for a batch (no checks: the caller has them).
     """
-    stop = outputs[:, 6] > 0.0
-    dq = np.sign(outputs[:, 0:6:2]) * np.clip(outputs[:, 1:6:2], 0.0, 1.0) * step_limit_rad
+    stop = outputs[:, 6] > DEAD_BAND
+    d = outputs[:, 0:6:2]
+    sign = np.where(d > DEAD_BAND, 1.0, np.where(d < -DEAD_BAND, -1.0, 0.0))
+    dq = sign * np.clip(outputs[:, 1:6:2], 0.0, 1.0) * step_limit_rad
     return stop, dq
 
 
@@ -241,6 +252,7 @@ def validate_action(action: object, n_controlled: int, step_limit_rad: float) ->
 
 
 __all__ = [
+    "DEAD_BAND",
     "N_INPUTS",
     "PRIMARY_STEP_DEG",
     "SECONDARY_STEP_DEG",

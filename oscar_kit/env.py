@@ -8,7 +8,8 @@ Importing this module registers ``OscarReach-v0``. One episode is one trial of
   (``rules.sensors``) ``Box(3 + sensors,)``, the layout's sensors in its order;
 * action, ``Box(7,)`` float32, design §4 order ``[dir1, mag1, dir2, mag2, dir3, mag3, override]``:
   joint *i* moves by ``sign(dir_i) * mag_i * step_limit`` (``dir`` in [-1, 1], ``mag`` in
-  [0, 1]); ``override > 0`` stops the arm without moving;
+  [0, 1]); ``override > 0`` stops the arm without moving (activations within
+  ``controller.DEAD_BAND`` of 0 count as 0);
 * reward: the change in score, ``(d_prev - d_now) / d_start``, so the rewards of an episode sum
   to its score; ``info["reward_terms"]`` holds the terms (they sum to the reward);
 * terminated when the controller stops or a move is refused as illegal or colliding (the arm

@@ -9,8 +9,15 @@ import numpy as np
 
 import oscar_kit as ok
 from oscar_kit.bench.workloads import moving_networks, protocol_batch, random_networks
+from oscar_kit.controller import Action, Observation, decode_action
+from oscar_kit.reach.rules import ReachRules
 from oscar_kit.rollout import BatchResult, RolloutBackend
 from oscar_kit.rollout.base import TrialBatch
+
+#: How ``equal`` compares a candidate's result with the reference's: it raises on a
+#: difference, and may return the indices of trials it excuses (which must then be decided by
+#: a near-tie, :func:`decided_by_a_tie`).
+Equal = Callable[[BatchResult, BatchResult], "np.ndarray | None"]
 
 
 def check_protocol_corpus(
@@ -19,32 +26,70 @@ def check_protocol_corpus(
     candidate: RolloutBackend,
     mode: str,
     joint_limits: str,
-    equal: Callable[[BatchResult, BatchResult], None],
+    equal: Equal,
 ) -> None:
     """``equal(candidate's result, reference's)`` on the protocol corpus (seeds 0 and 1, 587
     trials each) with moving networks, on SANE's initial networks (which stop often) and on
-    the shipped networks of ``mode``; the corpus must end trials in every way."""
+    the shipped networks of ``mode``; the corpus must end trials in every way. Every trial
+    ``equal`` excuses must hold a near-tie in the reference's rollout."""
+
+    def compare(w_in: np.ndarray, w_out: np.ndarray, trials: TrialBatch, rules: ReachRules) -> None:
+        want = reference.run(w_in, w_out, trials, rules)
+        excused = equal(candidate.run(w_in, w_out, trials, rules), want)
+        for i in [] if excused is None else excused:
+            one = (w_in, w_out) if w_in.ndim == 2 else (w_in[i], w_out[i])
+            assert decided_by_a_tie(robot, *one, trials, int(i), rules), f"trial {i}"
+
+    primary = ReachRules.primary(mode).replace(joint_limits=joint_limits)  # type: ignore[arg-type]
     for seed in (0, 1):
         trials = protocol_batch(robot, seed=seed)
         assert len(trials) == 587
         w_in, w_out = moving_networks(np.random.default_rng(3 + seed), len(trials))
-        want = reference.run(w_in, w_out, trials, mode=mode, joint_limits=joint_limits)
-        equal(candidate.run(w_in, w_out, trials, mode=mode, joint_limits=joint_limits), want)
-        counts = want.counts()
+        compare(w_in, w_out, trials, primary)
+        counts = reference.run(w_in, w_out, trials, primary).counts()
         # The corpus exercises every way a trial can end, or equality would prove little.
         assert counts["collision"] > 20 and counts["illegal"] > 20 and counts["max_moves"] > 20
     trials = protocol_batch(robot, seed=2)
     w_in, w_out = random_networks(np.random.default_rng(9), len(trials))
-    want = reference.run(w_in, w_out, trials, mode=mode, joint_limits=joint_limits)
-    assert want.counts()["stopped"] > 50
-    equal(candidate.run(w_in, w_out, trials, mode=mode, joint_limits=joint_limits), want)
+    assert reference.run(w_in, w_out, trials, primary).counts()["stopped"] > 50
+    compare(w_in, w_out, trials, primary)
     for stage in ("primary", "secondary"):
         net = ok.load_pretrained(stage, mode=mode)
-        rules = net.rules.replace(mode=mode, joint_limits=joint_limits)
-        equal(
-            candidate.run(net.w_in, net.w_out, trials, rules),
-            reference.run(net.w_in, net.w_out, trials, rules),
+        compare(
+            net.w_in, net.w_out, trials, net.rules.replace(mode=mode, joint_limits=joint_limits)
         )
+
+
+#: An output activation this close to a decision threshold (a direction unit's 0, the
+#: override's 0) is decided by rounding.
+TIE = 1e-12
+
+
+def decided_by_a_tie(
+    robot: ok.Oscar6,
+    w_in: np.ndarray,
+    w_out: np.ndarray,
+    trials: TrialBatch,
+    i: int,
+    rules: ReachRules,
+) -> bool:
+    """Whether trial ``i``, replayed step by step (the reference), takes a decision on an
+    activation within :data:`TIE` of its threshold: a direction unit's sign with its joint
+    moving, or the override. Two implementations that round differently may then part ways,
+    however exact each of them is."""
+    net = ok.ControllerNetwork.from_matrices(w_in, w_out)
+    closest = [np.inf]
+
+    def act(observation: Observation) -> Action:
+        out = net.outputs(observation.vector)
+        moving = out[1:6:2] * rules.step_limit_rad > 0.0
+        gaps = np.abs(out[0:6:2])[moving]
+        closest[0] = min(closest[0], abs(float(out[6])), *gaps.tolist())
+        return decode_action(out, rules.step_limit_rad)
+
+    task = ok.ReachTask(robot, ok.paper_scene(int(trials.placement[i])), rules=rules)
+    task.rollout(act, trials.start_q[i], trials.target[i])
+    return closest[0] < TIE
 
 
 def scene_trials(

@@ -28,14 +28,22 @@ def _identical(a: BatchResult, b: BatchResult) -> None:
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
 
 
-def _equal_to_rounding(a: BatchResult, b: BatchResult) -> None:
+def _equal_to_rounding(a: BatchResult, b: BatchResult) -> np.ndarray:
     """The fused loop's stated tolerance: the same outcome and move count in every trial, and
-    configurations within 1e-9 rad (its forward pass rounds differently, see the kernel)."""
-    np.testing.assert_array_equal(a.outcome, b.outcome)
-    np.testing.assert_array_equal(a.moves, b.moves)
-    np.testing.assert_allclose(a.final_q, b.final_q, rtol=0, atol=1e-9)
+    configurations within 1e-9 rad (its forward pass rounds differently, see the kernel),
+    except in trials whose network decides on an activation within rounding of a threshold
+    (returned; :func:`tests.corpus.decided_by_a_tie` checks each), at most 1 in 200."""
+    apart = (a.outcome != b.outcome) | (a.moves != b.moves)
+    apart |= np.any(np.abs(a.final_q - b.final_q) > 1e-9, axis=1)
+    assert apart.sum() <= len(apart) // 200, f"{apart.sum()} trials apart"
+    keep = ~apart
+    np.testing.assert_array_equal(a.outcome[keep], b.outcome[keep])
+    np.testing.assert_array_equal(a.moves[keep], b.moves[keep])
+    np.testing.assert_allclose(a.final_q[keep], b.final_q[keep], rtol=0, atol=1e-9)
     for f in ("score", "final_distance_cm", "start_distance_cm"):
-        np.testing.assert_allclose(getattr(a, f), getattr(b, f), rtol=1e-9, atol=1e-7)
+        x, y = getattr(a, f)[keep], getattr(b, f)[keep]
+        np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-7)
+    return np.flatnonzero(apart)
 
 
 @pytest.fixture(scope="module")
@@ -157,3 +165,32 @@ def test_row_norms_are_numpys(rng) -> None:
     fast = row_norms(d)
     assert fast is not None
     np.testing.assert_array_equal(fast, [float(np.linalg.norm(x)) for x in d])
+
+
+def test_dead_band_is_one_value_and_decides_ties_alike(robot, backends, fused) -> None:
+    from oscar_kit.controller import DEAD_BAND, decode_action
+    from oscar_kit.world import _kernels
+
+    assert _kernels.dead_band == DEAD_BAND
+    tiny, clear = 0.1 * DEAD_BAND, 10.0 * DEAD_BAND
+    a = decode_action([tiny, 1.0, -tiny, 1.0, clear, 1.0, tiny], 0.1)
+    assert not a.stop and a.dq.tolist() == [0.0, 0.0, 0.1]
+    assert decode_action([0, 1, 0, 1, 0, 1, clear], 0.1).stop
+    # A network whose first direction unit sits inside the band (here a constant 0.5e-9, as
+    # the few 1e-16 a unit fed by saturated hidden units sums to) does not turn that joint,
+    # on either back-end.
+    numpy_path, _ = backends
+    trials = protocol_batch(robot, seed=0)
+    w_in = np.zeros((16, 9))
+    w_in[8:, 3:] = -80.0  # half the hidden units far off on the six sensors (0..10 cm each)
+    w_in[:8, 3:] = 80.0  # half saturated on (exactly 1)
+    w_out = np.zeros((7, 16))
+    w_out[0, 0] = 0.5 * DEAD_BAND  # dir1: inside the band
+    w_out[1, :8] = 5.0  # mag1 saturated on
+    w_out[2, :8], w_out[3, :8] = 1.0, 5.0  # joint 2 turns
+    w_out[6, :] = -1.0
+    a = fused.run(w_in, w_out, trials, mode="hand")
+    b = numpy_path.run(w_in, w_out, trials, mode="hand")
+    assert len(_equal_to_rounding(a, b)) == 0  # no trial apart, none excused
+    start = np.asarray(trials.start_q)
+    np.testing.assert_array_equal(a.final_q[:, 0], start[:, 0])  # joint 1 never turned

@@ -25,7 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from oscar_kit.collision import Mode, check_mode
-from oscar_kit.controller import TARGET_CAP_CM
+from oscar_kit.controller import TARGET_CAP_CM, decode_actions
 from oscar_kit.errors import DependencyNotInstalled, InvalidArgument
 from oscar_kit.network import forward
 from oscar_kit.robot import Oscar6
@@ -252,11 +252,12 @@ class MujocoReference:
                 camera = d.xmat[self.camera_id].reshape(3, 3)
                 offset = np.clip((target - hand) @ camera * 100.0, -TARGET_CAP_CM, TARGET_CAP_CM)
                 out = forward(wi[i], wo[i], np.concatenate([offset, sensors * 100.0]))
-                if out[6] > 0.0:
+                stop, dq = decode_actions(out[None, :], step)
+                if stop[0]:
                     outcome[i] = CODE_STOPPED
                     break
                 q_to = q.copy()
-                q_to[ctrl] += np.sign(out[0:6:2]) * np.clip(out[1:6:2], 0.0, 1.0) * step
+                q_to[ctrl] += dq[0]
                 if np.any(q_to < lower) or np.any(q_to > upper):
                     outcome[i] = CODE_ILLEGAL
                     break

@@ -29,6 +29,9 @@ from oscar_kit.world.compiled import (
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
+#: :data:`oscar_kit.controller.DEAD_BAND`, written out here so that numba's on-disk cache of
+#: the fused loop, which tracks this file, cannot hold another value (a test keeps them equal).
+dead_band = 1e-9
 
 
 def _fma_typer(typingctx: Any, a: Any, b: Any, c: Any) -> Any:
@@ -554,12 +557,12 @@ def _run_networks(
             if not finite:
                 status[t] = RUN_NONFINITE
                 break
-            if out[n_out - 1] > 0.0:
+            if out[n_out - 1] > dead_band:
                 status[t] = RUN_STOPPED
                 break
             for k in range(nc):
                 d = out[2 * k]
-                sign = 1.0 if d > 0.0 else (-1.0 if d < 0.0 else 0.0)
+                sign = 1.0 if d > dead_band else (-1.0 if d < -dead_band else 0.0)
                 dq[k] = sign * min(max(out[2 * k + 1], 0.0), 1.0) * step_rad
             _apply_row(q_t, dq, ctrl, lower, upper, saturate, q_n)
             _hand_pose_row(

@@ -8,7 +8,7 @@ mode (:class:`~oscar_kit.controller.TwoStageController`, :func:`pretrained_two_s
 They come from the reproduction of the ``default`` recipe (``oscar-kit reproduce``: 10 runs in
 hand mode, 3 in full-arm mode; ``docs/reproduction/``): per mode, the run whose primary did best
 on the validation protocol over training targets (:func:`oscar_kit.reproduce.select_run`; the
-test set plays no part), its primary and the secondary evolved on it: seed 0 in hand mode
+test set plays no part), its primary and the secondary evolved on it: seed 8 in hand mode
 (SANE, then the recipe's CMA-ES polish, ``metadata["polish"]``), seed 1 in full-arm mode. They
 were evolved, and are replayed, under saturating joint limits.
 """

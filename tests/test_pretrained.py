@@ -14,7 +14,7 @@ import oscar_kit as ok
 from oscar_kit.errors import FileFormatError, UnknownName
 from oscar_kit.pretrained import pretrained_two_stage
 
-SHIPPED_SEED = {"hand": 0, "full_arm": 1}
+SHIPPED_SEED = {"hand": 8, "full_arm": 1}
 
 
 def test_shipped_controllers_and_provenance() -> None:
@@ -61,18 +61,18 @@ def test_primary_hand_on_the_full_protocol(robot) -> None:
     report = ok.evaluate(ok.load_pretrained("primary", "hand"), mode="hand", seed=0, robot=robot)
     assert report.n_trials == 587
     assert report.joint_limits == "saturate"  # replayed under the rule it was evolved under
-    assert report.pct_within_10cm == pytest.approx(80.068, abs=1e-3)
-    assert report.pct_collision == pytest.approx(10.051, abs=1e-3)
-    assert report.mean_final_distance_cm == pytest.approx(17.248, abs=1e-3)
+    assert report.pct_within_10cm == pytest.approx(83.135, abs=1e-3)
+    assert report.pct_collision == pytest.approx(10.392, abs=1e-3)
+    assert report.mean_final_distance_cm == pytest.approx(12.250, abs=1e-3)
 
 
 def test_two_stage_hand_on_the_full_protocol(robot) -> None:
     report = ok.evaluate(
         pretrained_two_stage("hand"), mode="hand", seed=0, robot=robot, max_moves=80
     )
-    assert report.pct_within_10cm == pytest.approx(82.453, abs=1e-3)
-    assert report.pct_within_1cm == pytest.approx(64.225, abs=1e-3)
-    assert report.mean_final_distance_cm == pytest.approx(13.887, abs=1e-3)
+    assert report.pct_within_10cm == pytest.approx(87.053, abs=1e-3)
+    assert report.pct_within_1cm == pytest.approx(52.470, abs=1e-3)
+    assert report.mean_final_distance_cm == pytest.approx(10.185, abs=1e-3)
 
 
 def test_full_arm_controllers_on_the_full_protocol(robot) -> None:
@@ -81,5 +81,6 @@ def test_full_arm_controllers_on_the_full_protocol(robot) -> None:
     assert primary.pct_collision == pytest.approx(22.998, abs=1e-3)
     both = ok.evaluate(pretrained_two_stage("full_arm"), mode="full_arm", robot=robot, max_moves=80)
     assert both.pct_within_10cm == pytest.approx(69.165, abs=1e-3)
-    assert both.pct_within_1cm == pytest.approx(27.087, abs=1e-3)
-    assert both.mean_final_distance_cm == pytest.approx(21.445, abs=1e-3)
+    # With the decision dead band (controller.DEAD_BAND): 27.087% and 21.445 cm before it.
+    assert both.pct_within_1cm == pytest.approx(26.917, abs=1e-3)
+    assert both.mean_final_distance_cm == pytest.approx(21.434, abs=1e-3)

@@ -60,6 +60,25 @@ def check_protocol_corpus(
         )
 
 
+def equal_to_rounding(a: BatchResult, b: BatchResult) -> np.ndarray:
+    """The stated tolerance of a compiled forward pass (the fused hand loop, the full-arm
+    lock-step decisions): the same outcome and move count in every trial, and configurations
+    within 1e-9 rad (its forward pass rounds differently, see the kernel), except in trials
+    whose network decides on an activation within rounding of a threshold (returned;
+    :func:`decided_by_a_tie` checks each), at most 1 in 200."""
+    apart = (a.outcome != b.outcome) | (a.moves != b.moves)
+    apart |= np.any(np.abs(a.final_q - b.final_q) > 1e-9, axis=1)
+    assert apart.sum() <= len(apart) // 200, f"{apart.sum()} trials apart"
+    keep = ~apart
+    np.testing.assert_array_equal(a.outcome[keep], b.outcome[keep])
+    np.testing.assert_array_equal(a.moves[keep], b.moves[keep])
+    np.testing.assert_allclose(a.final_q[keep], b.final_q[keep], rtol=0, atol=1e-9)
+    for f in ("score", "final_distance_cm", "start_distance_cm"):
+        x, y = getattr(a, f)[keep], getattr(b, f)[keep]
+        np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-7)
+    return np.flatnonzero(apart)
+
+
 #: An output activation this close to a decision threshold (a direction unit's 0, the
 #: override's 0) is decided by rounding.
 TIE = 1e-12

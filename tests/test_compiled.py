@@ -17,6 +17,7 @@ from oscar_kit.world import World
 from oscar_kit.world.compiled import HAVE_NUMBA, ArmKernel, row_norms
 
 from .corpus import check_protocol_corpus
+from .corpus import equal_to_rounding as _equal_to_rounding
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 
@@ -26,24 +27,6 @@ FIELDS = ("outcome", "score", "final_distance_cm", "start_distance_cm", "moves",
 def _identical(a: BatchResult, b: BatchResult) -> None:
     for f in FIELDS:
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
-
-
-def _equal_to_rounding(a: BatchResult, b: BatchResult) -> np.ndarray:
-    """The fused loop's stated tolerance: the same outcome and move count in every trial, and
-    configurations within 1e-9 rad (its forward pass rounds differently, see the kernel),
-    except in trials whose network decides on an activation within rounding of a threshold
-    (returned; :func:`tests.corpus.decided_by_a_tie` checks each), at most 1 in 200."""
-    apart = (a.outcome != b.outcome) | (a.moves != b.moves)
-    apart |= np.any(np.abs(a.final_q - b.final_q) > 1e-9, axis=1)
-    assert apart.sum() <= len(apart) // 200, f"{apart.sum()} trials apart"
-    keep = ~apart
-    np.testing.assert_array_equal(a.outcome[keep], b.outcome[keep])
-    np.testing.assert_array_equal(a.moves[keep], b.moves[keep])
-    np.testing.assert_allclose(a.final_q[keep], b.final_q[keep], rtol=0, atol=1e-9)
-    for f in ("score", "final_distance_cm", "start_distance_cm"):
-        x, y = getattr(a, f)[keep], getattr(b, f)[keep]
-        np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-7)
-    return np.flatnonzero(apart)
 
 
 @pytest.fixture(scope="module")

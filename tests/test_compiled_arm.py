@@ -1,7 +1,9 @@
 """The compiled full-arm move equals the numpy world bit for bit: every outcome, refused
-configuration and final configuration of the lock-step loop, on the protocol corpus under both
-joint-limit rules, and move by move on moves that graze the boxes, the floor and the arm
-itself; and it falls back where it must."""
+configuration and final configuration of the lock-step loop with numpy's forward pass
+(``fused=False``), on the protocol corpus under both joint-limit rules, and move by move on
+moves that graze the boxes, the floor and the arm itself; and it falls back where it must.
+The default loop, whose sensors, forward passes and action rule are compiled too
+(``ArmKernel.decide``), equals it to rounding, with every outcome and move count identical."""
 
 from __future__ import annotations
 
@@ -20,12 +22,16 @@ from oscar_kit.world.compiled import (
     HAVE_NUMBA,
     KERNEL_CONFIRM,
     KERNEL_FALLBACK,
+    RUN_MOVE,
+    RUN_NONFINITE,
+    RUN_STOPPED,
     ArmKernel,
+    decide_inputs,
 )
 from oscar_kit.world.layout import ARM_LAYOUT, PAPER_LAYOUT
 from oscar_kit.world.motion import ALLOWED, apply_moves
 
-from .corpus import check_protocol_corpus, scene_trials
+from .corpus import check_protocol_corpus, equal_to_rounding, scene_trials
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 
@@ -53,11 +59,20 @@ def _scenes() -> list[ok.Scene]:
 
 @pytest.fixture(scope="module")
 def backends(robot):
+    """The numpy path and the step loop on the compiled move (numpy's forward pass)."""
     numpy_path = BatchedBackend(robot, kernel="numpy")
-    compiled = BatchedBackend(robot, kernel="compiled")
+    compiled = BatchedBackend(robot, kernel="compiled", fused=False)
     assert isinstance(compiled.world.kernel("full_arm"), ArmKernel)
     assert numpy_path.world.kernel("full_arm") is None
     return numpy_path, compiled
+
+
+@pytest.fixture(scope="module")
+def fused(robot):
+    """The default: the compiled move with compiled decisions (``ArmKernel.decide``)."""
+    backend = BatchedBackend(robot, kernel="compiled")
+    assert backend.fused and isinstance(backend.world.kernel("full_arm"), ArmKernel)
+    return backend
 
 
 @pytest.mark.parametrize("joint_limits", ["saturate", "end"])
@@ -66,23 +81,114 @@ def test_protocol_corpus_equals_numpy(robot, backends, joint_limits: str) -> Non
     check_protocol_corpus(robot, numpy_path, compiled, "full_arm", joint_limits, _identical)
 
 
+@pytest.mark.parametrize("joint_limits", ["saturate", "end"])
+def test_compiled_decisions_equal_numpy_to_rounding(robot, backends, fused, joint_limits) -> None:
+    """Every outcome and move count of the corpus, configurations within 1e-9 rad."""
+    numpy_path, _ = backends
+
+    def strict(a: BatchResult, b: BatchResult) -> np.ndarray:
+        excused = equal_to_rounding(a, b)
+        assert len(excused) == 0, f"trials {excused.tolist()} apart"  # none on this corpus
+        return excused
+
+    check_protocol_corpus(robot, numpy_path, fused, "full_arm", joint_limits, strict)
+
+
+def test_compiled_decisions_are_the_fused_hand_loops(robot, fused, rng) -> None:
+    """``ArmKernel.decide``: the paper's sensors bit for bit (``observe``), the forward pass
+    summed in input order with the fused loop's logistic (replayed here in Python, bit for
+    bit), within a few 1e-16 of numpy's, and ``decode_actions``' rule with its dead band."""
+    import math
+
+    from oscar_kit.controller import DEAD_BAND, decode_actions
+    from oscar_kit.network import forward
+
+    kernel = fused.world.kernel("full_arm")
+    trials = protocol_batch(robot, seed=1)
+    n = len(trials)
+    w_in, w_out = moving_networks(np.random.default_rng(8), n)
+    w_out = w_out.copy()
+    w_out[::3, 6] = np.abs(w_out[::3, 6])  # some override units come on
+    w_out[5::11, 0] = 0.0  # a direction unit of exactly 0 ...
+    w_out[7::11, 2, :] = 0.3 * DEAD_BAND / 16  # ... and one inside the dead band
+    hand, camera = kernel.poses(trials.start_q)
+    rows = rng.permutation(n)[: n // 2]  # running rows, in any order
+    scene = np.asarray(trials.placement, dtype=np.int64)
+    target = np.asarray(trials.target)
+    status, out, dq = kernel.decide(
+        rows, hand[rows], camera[rows], target, scene, w_in, w_out, 0.05
+    )
+    offset, sensors = kernel.observe(hand[rows], camera[rows], target[rows], scene[rows])
+    x = np.concatenate([offset, sensors], axis=1)
+
+    def logistic(v: float) -> float:
+        return 0.5 * (1.0 + (1.0 - 2.0 / (math.exp(v) + 1.0)))
+
+    for r, t in enumerate(rows.tolist()):
+        hid = []
+        for h in range(16):
+            acc = w_in[t, h, 0] * x[r, 0]
+            for i in range(1, 9):
+                acc = acc + w_in[t, h, i] * x[r, i]
+            hid.append(logistic(acc))
+        want = []
+        for o in range(7):
+            acc = w_out[t, o, 0] * hid[0]
+            for h in range(1, 16):
+                acc = acc + w_out[t, o, h] * hid[h]
+            want.append(logistic(acc) if o in (1, 3, 5) else acc)
+        assert out[r].tolist() == want, r
+    np.testing.assert_allclose(out, forward(w_in[rows], w_out[rows], x), rtol=0, atol=1e-13)
+    stop, steps = decode_actions(out, 0.05)
+    np.testing.assert_array_equal(status == RUN_STOPPED, stop)
+    assert set(status.tolist()) == {RUN_MOVE, RUN_STOPPED}
+    np.testing.assert_array_equal(dq[~stop], steps[~stop])
+    np.testing.assert_array_equal(dq[stop], 0.0)
+    assert np.any(steps[~stop] == 0.0)  # the band and the exact zero turn no joint
+    # Inputs given (other layouts): the same decisions.
+    again = decide_inputs(rows, x, w_in, w_out, 0.05)
+    for a, b in zip(again, (status, out, dq), strict=True):
+        np.testing.assert_array_equal(a, b)
+    w_out[rows[3], 0, :] = np.inf
+    assert decide_inputs(rows, x, w_in, w_out, 0.05)[0][3] == RUN_NONFINITE
+
+
+def test_compiled_decisions_stop_on_non_finite_outputs(robot, backends, fused) -> None:
+    numpy_path, _ = backends
+    trials = protocol_batch(robot, seed=0).take(np.arange(6))
+    w_in, w_out = moving_networks(np.random.default_rng(1), len(trials))
+    w_out = w_out.copy()
+    w_out[4, 0, :] = 1e308  # finite weights whose sum overflows
+    for backend in (fused, numpy_path):
+        with pytest.raises(ok.OscarError, match="trial 4: network outputs must be finite"):
+            backend.run(w_in, w_out, trials, mode="full_arm")
+
+
 def test_batches_of_one_and_other_scenes(robot) -> None:
     scenes = _scenes()
     numpy_path = BatchedBackend(robot, scenes, kernel="numpy")
-    compiled = BatchedBackend(robot, scenes, kernel="compiled")
+    compiled = BatchedBackend(robot, scenes, kernel="compiled", fused=False)
+    fused = BatchedBackend(robot, scenes, kernel="compiled")
     batch = scene_trials(robot, scenes, np.random.default_rng(41), which=(12, 13))
     w_in, w_out = moving_networks(np.random.default_rng(42), len(batch))
     want = numpy_path.run(w_in, w_out, batch, mode="full_arm", step_limit_deg=5.0)
     _identical(compiled.run(w_in, w_out, batch, mode="full_arm", step_limit_deg=5.0), want)
+    quick = fused.run(w_in, w_out, batch, mode="full_arm", step_limit_deg=5.0)
+    assert len(equal_to_rounding(quick, want)) == 0
     assert want.counts()["collision"] > 5
     for i in range(0, len(batch), 9):
         one = batch.take([i])
         got = compiled.run(w_in[i], w_out[i], one, mode="full_arm", step_limit_deg=5.0)
         _identical(got, want.take([i]))
+        # A trial's result does not depend on its batch.
+        _identical(
+            fused.run(w_in[i], w_out[i], one, mode="full_arm", step_limit_deg=5.0), quick.take([i])
+        )
 
 
-def test_sensor_layouts_other_than_the_papers(robot, backends) -> None:
-    """The arm layout and noisy paper sensors: numpy reads them, the kernel moves the arm."""
+def test_sensor_layouts_other_than_the_papers(robot, backends, fused) -> None:
+    """The arm layout and noisy paper sensors: numpy reads them, the kernel moves the arm
+    (and, by default, decides: to rounding)."""
     numpy_path, compiled = backends
     trials = protocol_batch(robot, seed=0).take(np.arange(120))
     rng = np.random.default_rng(3)
@@ -93,12 +199,14 @@ def test_sensor_layouts_other_than_the_papers(robot, backends) -> None:
         rules = ok.ReachRules(mode="full_arm", sensors="arm", joint_limits=joint_limits)
         want = numpy_path.run(w_in, w_out, trials, rules)
         _identical(compiled.run(w_in, w_out, trials, rules), want)
+        assert len(equal_to_rounding(fused.run(w_in, w_out, trials, rules), want)) == 0
     noisy = PAPER_LAYOUT.replace(noise_cm=2.0, dropout=0.1, seed=4)
     w_in, w_out = moving_networks(np.random.default_rng(5), 120)
     rules = ok.ReachRules(mode="full_arm", sensors=noisy)
     want = numpy_path.run(w_in, w_out, trials, rules)
     assert want.counts()["collision"] > 0
     _identical(compiled.run(w_in, w_out, trials, rules), want)
+    assert len(equal_to_rounding(fused.run(w_in, w_out, trials, rules), want)) == 0
     world = compiled.world
     ls = Lockstep(world, rules, trials.start_q[:3], trials.target[:3], trials.placement[:3])
     assert isinstance(ls.kernel, ArmKernel)
@@ -240,7 +348,7 @@ def test_the_numpy_walk_takes_over_a_full_stack(robot) -> None:
     w_in, w_out = moving_networks(np.random.default_rng(3), len(trials))
     rules = ok.ReachRules(mode="full_arm", step_limit_deg=5.0)
     want = BatchedBackend(robot, kernel="numpy").run(w_in, w_out, trials, rules)
-    backend = BatchedBackend(robot, kernel="compiled")
+    backend = BatchedBackend(robot, kernel="compiled", fused=False)
     small = backend.world.kernel("full_arm")
     assert isinstance(small, ArmKernel)
     small.stack_depth = 3

@@ -10,9 +10,10 @@ Engines: ``serial`` (one trial at a time, numpy world), ``batched`` (lock-step, 
 reference), ``compiled`` (:class:`~oscar_kit.rollout.batched.BatchedBackend` with
 ``kernel="compiled"``: in hand mode the fused compiled loop of :mod:`oscar_kit.world.compiled`,
 each whole trial, network included, in one compiled loop, equal to the numpy path to rounding;
-in full-arm mode the lock-step loop with numpy's forward pass and the compiled full-arm move,
-:class:`~oscar_kit.world.compiled.ArmKernel`, equal to the numpy path bit for bit) and
-``mujoco``.
+in full-arm mode the lock-step loop with the compiled full-arm move,
+:class:`~oscar_kit.world.compiled.ArmKernel`, and each step's sensors, forward passes and
+action rule in one compiled call, equal to the numpy path to rounding, every outcome and move
+count identical; with ``fused=False`` numpy's forward pass, equal bit for bit) and ``mujoco``.
 
 The workload: ``n_trials`` trials in paper placement 2 (training targets valid there, seeded
 starts, :func:`~oscar_kit.bench.workloads.single_scene_batch`), the box MuJoCo's model gets,

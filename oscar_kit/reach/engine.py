@@ -53,6 +53,7 @@ from oscar_kit.world.compiled import (
     RUN_STOPPED,
     ArmKernel,
     HandKernel,
+    decide_inputs,
 )
 from oscar_kit.world.contacts import BodyPoses, check_scene_index, concat_poses
 from oscar_kit.world.layout import PAPER_LAYOUT, add_noise, trial_noise_keys
@@ -450,19 +451,26 @@ class Lockstep:
         return q_to, hand, camera, code
 
     def finish_with_networks(self, w_in: FloatArray, w_out: FloatArray) -> bool:
-        """Run every running trial to its end with network *i* on trial *i*, in one compiled
-        loop (:meth:`~oscar_kit.world.compiled.HandKernel.run_networks`).
+        """Run every running trial to its end with network *i* on trial *i*, the networks
+        compiled: in hand mode each whole trial in one compiled loop
+        (:meth:`~oscar_kit.world.compiled.HandKernel.run_networks`); in full-arm mode the
+        lock-step loop with each step's sensors (the paper's; other layouts read by numpy),
+        forward passes and action rule in one compiled call
+        (:meth:`~oscar_kit.world.compiled.ArmKernel.decide`) and the compiled full-arm move.
 
-        Returns ``False`` (and changes nothing) where that loop does not apply: no compiled
-        hand-mode move, a recorded batch, or networks that are not the 9-16-7 shape. The
-        result equals driving :meth:`step` with :func:`oscar_kit.network.forward` up to the
-        rounding of the forward pass (see :mod:`oscar_kit.rollout.batched`).
+        Returns ``False`` (and changes nothing) where that does not apply: no compiled move,
+        a recorded batch, or networks that are not 9-16-7 (hand mode) or of the layout's
+        inputs, 16 hidden units and 7 outputs (full arm). The result equals driving
+        :meth:`step` with :func:`oscar_kit.network.forward` up to the rounding of the forward
+        pass (see :mod:`oscar_kit.rollout.batched`).
 
         Raises:
             ControllerError: A network's outputs are not finite.
         """
         kernel = self.kernel
         n = len(self.start_q)
+        if isinstance(kernel, ArmKernel) and not self.record:
+            return self._finish_in_lockstep(kernel, w_in, w_out)
         if not isinstance(kernel, HandKernel) or self.record or self._camera is None:
             return False
         if w_in.ndim != 3 or w_in.shape[0] != n or w_in.shape[2] != N_INPUTS:
@@ -504,6 +512,40 @@ class Lockstep:
         self.moves[idx] = moves
         self.final_q[idx] = q
         self._keep(np.arange(0))
+        return True
+
+    def _finish_in_lockstep(self, kernel: ArmKernel, w_in: FloatArray, w_out: FloatArray) -> bool:
+        """:meth:`finish_with_networks` in full-arm mode: one compiled decision of every running
+        trial per step, then :meth:`step` (the compiled full-arm move and python-fcl)."""
+        n = len(self.start_q)
+        if w_in.ndim != 3 or w_in.shape[0] != n or w_in.shape[2] != self.layout.n_inputs:
+            return False
+        if w_out.shape != (n, N_OUTPUTS, w_in.shape[1]) or len(self._ctrl) != 3:
+            return False
+        w1 = np.require(w_in, dtype=np.float64, requirements=["C", "W"])
+        w2 = np.require(w_out, dtype=np.float64, requirements=["C", "W"])
+        target = np.require(self.target, dtype=np.float64, requirements=["C", "W"])
+        scene = np.require(self.scene, dtype=np.int64, requirements=["C", "W"])
+        step_rad = self.rules.step_limit_rad
+        paper = self.layout.is_paper
+        while self.running:
+            idx = self._idx
+            if paper and self._camera is not None:
+                status, outputs, dq = kernel.decide(
+                    idx, self._hand, self._camera, target, scene, w1, w2, step_rad
+                )
+            else:
+                seen = self._observe(idx, self._q, self._hand, self._camera)
+                status, outputs, dq = decide_inputs(idx, seen.vector, w1, w2, step_rad)
+            bad = np.flatnonzero(status == RUN_NONFINITE)
+            if len(bad):  # as the step loop: the first running row
+                first = int(bad[0])
+                raise ControllerError(
+                    f"trial {int(self.trial_ids[idx[first]])}: network outputs must be "
+                    f"finite, got {outputs[first].tolist()}",
+                    outputs[first],
+                )
+            self.step(status == RUN_STOPPED, dq)
         return True
 
     def result(self) -> BatchResult:

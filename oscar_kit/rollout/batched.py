@@ -10,6 +10,15 @@ Every step is computed row by row, so a trial's result does not depend on which 
 share its batch, and equals what :meth:`oscar_kit.ReachTask.rollout` (the same loop, a batch of
 one) gives for the same network. Large batches run in chunks of ``chunk_size`` trials to bound
 memory; the chunking does not change any result.
+
+Where the move is compiled the networks are too, by default (``fused=True``): in hand mode each
+whole trial runs in one compiled loop; in full-arm mode the lock-step loop stays, with each
+step's sensors, forward passes and action rule in one compiled call
+(:meth:`~oscar_kit.world.compiled.ArmKernel.decide`) before the compiled move. The compiled
+forward pass sums each unit's inputs in order with its own logistic, so it equals
+:func:`~oscar_kit.network.forward` to rounding (a few units in the last place), not bit for
+bit; every outcome and move count of the test corpora is identical (``tests/corpus.py``).
+``fused=False`` keeps numpy's forward pass: equal to the serial back-end bit for bit.
 """
 
 from __future__ import annotations
@@ -50,8 +59,9 @@ def run_networks(
         trials: The trials, at their start.
         w_in: Input-to-hidden weights, (B, 16, 9).
         w_out: Hidden-to-output weights, (B, 7, 16).
-        fused: Run the whole trials in the compiled loop where it applies (the network's
-            forward pass compiled with the move; equal up to its rounding, see the module).
+        fused: Run the networks compiled where the move is (hand mode: whole trials in one
+            compiled loop; full arm: compiled decisions in the lock-step loop); equal up to
+            the forward pass's rounding, see the module.
 
     Raises:
         ControllerError: A network's outputs are not finite.
@@ -97,10 +107,12 @@ class BatchedBackend(RolloutBackend):
         chunk_size: Largest number of trials in one lock-step batch.
         kernel: The move implementation (:class:`~oscar_kit.world.model.World`): ``"auto"``
             (compiled in hand mode where it applies), ``"numpy"`` or ``"compiled"``.
-        fused: Where the move is compiled, run each whole trial in one compiled loop with the
-            network's forward pass (the default; equal to the step loop up to the rounding of
-            the forward pass, see the module). ``False``: the step loop with numpy's forward
-            pass, equal to the serial back-end bit for bit.
+        fused: Where the move is compiled, compile the networks too (the default; equal to
+            the step loop up to the rounding of the forward pass, see the module): in hand
+            mode each whole trial in one compiled loop with the move; in full-arm mode each
+            lock-step step's sensors, forward passes and action rule in one compiled call.
+            ``False``: the step loop with numpy's forward pass, equal to the serial back-end
+            bit for bit.
     """
 
     name = "batched"

@@ -22,6 +22,7 @@ from oscar_kit.world.compiled import (
     RUN_COLLISION,
     RUN_ILLEGAL,
     RUN_MAX_MOVES,
+    RUN_MOVE,
     RUN_NONFINITE,
     RUN_STOPPED,
 )
@@ -441,6 +442,56 @@ def _sigmoid(x: float) -> float:
     return 0.5 * (1.0 + t)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _decide_row(
+    w1: FloatArray,
+    w2: FloatArray,
+    x: FloatArray,
+    hid: FloatArray,
+    out: FloatArray,
+    nc: int,
+    step_rad: float,
+    dq: FloatArray,
+) -> int:
+    """One network's forward pass on inputs ``x`` and the action rule of ``decode_actions``:
+    the outputs into ``out`` (7,) (``hid`` is scratch), the joint steps [rad] into ``dq``
+    (nc,); returns :data:`RUN_MOVE`, :data:`RUN_STOPPED` (the override is on) or
+    :data:`RUN_NONFINITE`. Shared by the fused hand loop and the full-arm lock-step loop.
+
+    Each unit sums its inputs in input order, and the logistic is :func:`_sigmoid`: equal to
+    :func:`oscar_kit.network.forward` (an ``einsum`` and numpy's SIMD ``tanh``) to a few units
+    in the last place, not bit for bit.
+    """
+    n_hid, n_in = w1.shape
+    n_out = w2.shape[0]
+    # The units' sums are independent, so the loops run across units (they pipeline) with
+    # the order within a unit kept.
+    for h in range(n_hid):
+        hid[h] = w1[h, 0] * x[0]
+    for i in range(1, n_in):
+        for h in range(n_hid):
+            hid[h] = hid[h] + w1[h, i] * x[i]
+    for h in range(n_hid):
+        hid[h] = _sigmoid(hid[h])
+    for o in range(n_out):
+        out[o] = w2[o, 0] * hid[0]
+    for h in range(1, n_hid):
+        for o in range(n_out):
+            out[o] = out[o] + w2[o, h] * hid[h]
+    for k in range(nc):
+        out[2 * k + 1] = _sigmoid(out[2 * k + 1])
+    for o in range(n_out):
+        if not math.isfinite(out[o]):
+            return RUN_NONFINITE
+    if out[n_out - 1] > dead_band:
+        return RUN_STOPPED
+    for k in range(nc):
+        d = out[2 * k]
+        sign = 1.0 if d > dead_band else (-1.0 if d < -dead_band else 0.0)
+        dq[k] = sign * min(max(out[2 * k + 1], 0.0), 1.0) * step_rad
+    return RUN_MOVE
+
+
 @njit(cache=True, error_model="numpy")
 def _run_networks(
     q: FloatArray,
@@ -497,7 +548,6 @@ def _run_networks(
     pos = np.empty((nj + 1, 3))
     n_in = w_in.shape[2]
     n_hid = w_in.shape[1]
-    n_out = w_out.shape[1]
     nc = ctrl.shape[0]
     x = np.empty(n_in)
     hid = np.empty(n_hid)
@@ -534,36 +584,10 @@ def _run_networks(
                 x_offset,
                 x_sensors,
             )
-            # Each unit sums its inputs in order; the units' sums are independent, so the
-            # loops run across units (they pipeline) with the order within a unit kept.
-            for h in range(n_hid):
-                hid[h] = w1[h, 0] * x[0]
-            for i in range(1, n_in):
-                for h in range(n_hid):
-                    hid[h] = hid[h] + w1[h, i] * x[i]
-            for h in range(n_hid):
-                hid[h] = _sigmoid(hid[h])
-            for o in range(n_out):
-                out[o] = w2[o, 0] * hid[0]
-            for h in range(1, n_hid):
-                for o in range(n_out):
-                    out[o] = out[o] + w2[o, h] * hid[h]
-            for k in range(nc):
-                out[2 * k + 1] = _sigmoid(out[2 * k + 1])
-            finite = True
-            for o in range(n_out):
-                if not math.isfinite(out[o]):
-                    finite = False
-            if not finite:
-                status[t] = RUN_NONFINITE
+            decided = _decide_row(w1, w2, x, hid, out, nc, step_rad, dq)
+            if decided != RUN_MOVE:
+                status[t] = decided
                 break
-            if out[n_out - 1] > dead_band:
-                status[t] = RUN_STOPPED
-                break
-            for k in range(nc):
-                d = out[2 * k]
-                sign = 1.0 if d > dead_band else (-1.0 if d < -dead_band else 0.0)
-                dq[k] = sign * min(max(out[2 * k + 1], 0.0), 1.0) * step_rad
             _apply_row(q_t, dq, ctrl, lower, upper, saturate, q_n)
             _hand_pose_row(
                 q_n, parents, axes, trans, upto, joint, offset, rot, pos, hand_n, camera_n
@@ -589,6 +613,83 @@ def _run_networks(
             if moves[t] >= max_moves:
                 status[t] = RUN_MAX_MOVES
                 break
+
+
+@njit(cache=True, error_model="numpy")
+def _observe_decide(
+    rows: IntArray,
+    hand: FloatArray,
+    camera: FloatArray,
+    target: FloatArray,
+    scene: IntArray,
+    w_in: FloatArray,
+    w_out: FloatArray,
+    step_rad: float,
+    nc: int,
+    offsets: FloatArray,
+    dirs_z: FloatArray,
+    floor: BoolArray,
+    center: FloatArray,
+    brot: FloatArray,
+    half: FloatArray,
+    parallel: BoolArray,
+    safe_d: FloatArray,
+    range_cm: float,
+    cap_cm: float,
+    outputs: FloatArray,
+    dq: FloatArray,
+    status: IntArray,
+) -> None:
+    """One lock-step decision of each running trial (the paper's sensors): row ``r`` is trial
+    ``rows[r]`` of the batch (its target, scene and network), at hand ``hand[r]`` and camera
+    frame ``camera[r]``. Observe as :func:`_observe_row`, then :func:`_decide_row`: the
+    outputs (m, 7), the joint steps (m, nc) [rad] and ``RUN_MOVE`` / ``RUN_STOPPED`` /
+    ``RUN_NONFINITE`` (m,)."""
+    x = np.empty(w_in.shape[2])
+    hid = np.empty(w_in.shape[1])
+    x_offset = x[0:3]
+    x_sensors = x[3:9]
+    for r in range(hand.shape[0]):
+        t = rows[r]
+        _observe_row(
+            hand[r],
+            camera[r],
+            target[t],
+            scene[t],
+            offsets,
+            dirs_z,
+            floor,
+            center,
+            brot,
+            half,
+            parallel,
+            safe_d,
+            range_cm,
+            cap_cm,
+            x_offset,
+            x_sensors,
+        )
+        status[r] = _decide_row(w_in[t], w_out[t], x, hid, outputs[r], nc, step_rad, dq[r])
+
+
+@njit(cache=True, error_model="numpy")
+def _decide(
+    rows: IntArray,
+    x: FloatArray,
+    w_in: FloatArray,
+    w_out: FloatArray,
+    step_rad: float,
+    nc: int,
+    outputs: FloatArray,
+    dq: FloatArray,
+    status: IntArray,
+) -> None:
+    """:func:`_decide_row` of each running trial on its inputs ``x[r]`` (any number), row ``r``
+    being trial ``rows[r]``'s network."""
+    hid = np.empty(w_in.shape[1])
+    for r in range(x.shape[0]):
+        t = rows[r]
+        status[r] = _decide_row(w_in[t], w_out[t], x[r], hid, outputs[r], nc, step_rad, dq[r])
 
 
 @njit(cache=True, error_model="numpy")

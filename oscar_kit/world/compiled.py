@@ -25,9 +25,10 @@ within the broad-phase margin (the hand sphere and a box; in full-arm mode a lin
 two links that are not adjacent, at one sub-step), and python-fcl confirms them as in the numpy
 path, with the same poses. The outcome of every move (allowed, illegal, collision), and so the
 refused and the final configuration of every trial, is the numpy path's; the full-arm tests
-(``tests/test_compiled_arm.py``) require exact equality, not a tolerance. (The fused trial loop
-of :meth:`HandKernel.run_networks` is the exception: its forward pass rounds differently; see
-there.)
+(``tests/test_compiled_arm.py``) require exact equality, not a tolerance. (The compiled
+networks are the exception: the fused trial loop of :meth:`HandKernel.run_networks` and the
+full-arm lock-step decisions of :meth:`ArmKernel.decide` share one forward pass, which rounds
+differently from numpy's; see there.)
 """
 
 from __future__ import annotations
@@ -62,7 +63,9 @@ KERNEL_FALLBACK = -3
 SHAPE_CYLINDER = 0
 SHAPE_SPHERE = 1
 
-#: How a trial of :meth:`HandKernel.run_networks`'s compiled loop ended.
+#: How a trial of :meth:`HandKernel.run_networks`'s compiled loop ended (``RUN_MOVE``: a
+#: network's decision to move, in :meth:`ArmKernel`'s lock-step decisions).
+RUN_MOVE = 0
 RUN_STOPPED = 1
 RUN_ILLEGAL = 2
 RUN_MAX_MOVES = 3
@@ -157,6 +160,79 @@ class _Observer:
             sensors_cm,
         )
         return offset_cm, sensors_cm
+
+    def decide(
+        self,
+        rows: IntArray,
+        hand: FloatArray,
+        camera: FloatArray,
+        target: FloatArray,
+        scene: IntArray,
+        w_in: FloatArray,
+        w_out: FloatArray,
+        step_rad: float,
+    ) -> tuple[IntArray, FloatArray, FloatArray]:
+        """One lock-step decision of the running trials ``rows`` (rows of the batch's
+        ``target`` (B, 3), ``scene`` (B,) and networks ``w_in`` (B, 16, 9), ``w_out``
+        (B, 7, 16); copied unless C-contiguous, writable float64), at ``hand`` (m, 3) and ``camera``
+        (m, 3, 3): the paper's sensors, the network's forward pass and the action rule in one
+        compiled loop. Returns ``(status, outputs, dq)``: ``RUN_MOVE``, ``RUN_STOPPED`` or
+        ``RUN_NONFINITE`` (m,), the outputs (m, 7) and the joint steps [rad] (m, nc), zero in
+        rows that do not move. The forward pass is the fused hand loop's (equal to numpy's to
+        rounding, see :meth:`HandKernel.run_networks`)."""
+        from oscar_kit.controller import TARGET_CAP_CM
+
+        m = len(rows)
+        status = np.empty(m, dtype=np.int64)
+        outputs = np.zeros((m, w_out.shape[1]))
+        dq = np.zeros((m, (w_out.shape[1] - 1) // 2))
+        _k()._observe_decide(
+            _writable(rows, dtype=np.int64),
+            np.ascontiguousarray(hand),
+            np.ascontiguousarray(camera),
+            _writable(target, dtype=np.float64),
+            _writable(scene, dtype=np.int64),
+            _writable(w_in, dtype=np.float64),
+            _writable(w_out, dtype=np.float64),
+            float(step_rad),
+            dq.shape[1],
+            self.offsets,
+            self.dirs_z,
+            self.s_floor,
+            self.s_center,
+            self.s_rot,
+            self.s_half,
+            self.parallel,
+            self.safe_d,
+            self.range_cm,
+            TARGET_CAP_CM,
+            outputs,
+            dq,
+            status,
+        )
+        return status, outputs, dq
+
+
+def decide_inputs(
+    rows: IntArray, x: FloatArray, w_in: FloatArray, w_out: FloatArray, step_rad: float
+) -> tuple[IntArray, FloatArray, FloatArray]:
+    """:meth:`_Observer.decide` on given inputs ``x`` (m, inputs), any sensor layout's."""
+    m = len(rows)
+    status = np.empty(m, dtype=np.int64)
+    outputs = np.zeros((m, w_out.shape[1]))
+    dq = np.zeros((m, (w_out.shape[1] - 1) // 2))
+    _k()._decide(
+        _writable(rows, dtype=np.int64),
+        _writable(x, dtype=np.float64),
+        _writable(w_in, dtype=np.float64),
+        _writable(w_out, dtype=np.float64),
+        float(step_rad),
+        dq.shape[1],
+        outputs,
+        dq,
+        status,
+    )
+    return status, outputs, dq
 
 
 class HandKernel(_Observer):
@@ -695,6 +771,7 @@ __all__ = [
     "RUN_COLLISION",
     "RUN_ILLEGAL",
     "RUN_MAX_MOVES",
+    "RUN_MOVE",
     "RUN_NONFINITE",
     "RUN_STOPPED",
     "SHAPE_CYLINDER",
@@ -702,6 +779,7 @@ __all__ = [
     "ArmKernel",
     "HandKernel",
     "arm_kernel",
+    "decide_inputs",
     "hand_kernel",
     "row_norms",
     "supported",

@@ -26,9 +26,10 @@ from oscar_kit.world.compiled import (
     RUN_NONFINITE,
     RUN_STOPPED,
     ArmKernel,
+    LayoutReader,
     decide_inputs,
 )
-from oscar_kit.world.layout import ARM_LAYOUT, PAPER_LAYOUT
+from oscar_kit.world.layout import ARM_LAYOUT, LAYOUTS, PAPER_LAYOUT, SensorLayout, SensorSite
 from oscar_kit.world.motion import ALLOWED, apply_moves
 
 from .corpus import check_protocol_corpus, equal_to_rounding, scene_trials
@@ -210,6 +211,58 @@ def test_sensor_layouts_other_than_the_papers(robot, backends, fused) -> None:
     world = compiled.world
     ls = Lockstep(world, rules, trials.start_q[:3], trials.target[:3], trials.placement[:3])
     assert isinstance(ls.kernel, ArmKernel)
+    # Both layouts were read compiled.
+    for layout in (ARM_LAYOUT, noisy):
+        assert isinstance(ls.kernel.layout_reader(layout), LayoutReader)
+
+
+def test_layouts_fall_back_to_numpy_reading(robot, monkeypatch) -> None:
+    """A numpy build that sums otherwise: no compiled reader, numpy reads, the same result."""
+    monkeypatch.setattr(LayoutReader, "matches_numpy", lambda self: False)
+    backend = BatchedBackend(robot, kernel="compiled", fused=False)
+    kernel = backend.world.kernel("full_arm")
+    assert isinstance(kernel, ArmKernel) and kernel.layout_reader(ARM_LAYOUT) is None
+    trials = protocol_batch(robot, seed=2).take(np.arange(40))
+    rng = np.random.default_rng(6)
+    labels = rng.integers(0, 24, size=(40, 16, 12))
+    w_in, w_out = ok.network.decode_neurons(labels, rng.normal(0, 2, size=(40, 16, 12)), 17)
+    rules = ok.ReachRules(mode="full_arm", sensors="arm")
+    want = BatchedBackend(robot, kernel="numpy").run(w_in, w_out, trials, rules)
+    _identical(backend.run(w_in, w_out, trials, rules), want)
+
+
+def test_layout_reader_equals_layout_sensors(robot) -> None:
+    """The compiled reader of every shipped layout and of one with turned, slanted sensors on
+    the upper arm, bit for bit, at configurations a hair's breadth from contact (so that many
+    rays see a box or the floor) and random ones, in the paper's and other scenes."""
+    world = World(robot, _scenes(), kernel="compiled")
+    kernel = world.kernel("full_arm")
+    assert isinstance(kernel, ArmKernel)
+    rng = np.random.default_rng(13)
+    q_near, _, scene_near, _ = _boundary_moves(robot, world, rng)
+    q_far = rng.uniform(robot.lower, robot.upper, size=(3000, robot.nq))
+    q = np.concatenate([q_near, q_far])
+    scene = np.concatenate([scene_near, rng.integers(0, len(world.scenes), size=len(q_far))])
+    slant = (0.6, 0.0, 0.8)
+    odd = SensorLayout(
+        "odd",
+        (
+            SensorSite("upper", "link2", -0.4, (slant, (0.0, -0.6, -0.8), (1.0, 0.0, 0.0)), "body"),
+            SensorSite("elbow", "link3", -1.0, ((0.0, 0.0, -1.0), slant), "world"),
+            SensorSite("hand", "hand", 0.0, ((0.36, 0.48, 0.8),), "body"),
+        ),
+        range_m=0.3,
+    )
+    poses = world.contacts("full_arm").body_poses(q)
+    for layout in (*LAYOUTS.values(), odd):
+        reader = kernel.layout_reader(layout)
+        assert isinstance(reader, LayoutReader), layout.name
+        want = world.layout_sensors(layout).read_cm(
+            poses.rotation, poses.translation, poses.half_axis, scene
+        )
+        np.testing.assert_array_equal(reader.read_cm(q, scene), want, err_msg=layout.name)
+        seen = want < layout.range_cm
+        assert seen.sum() > 3000 and np.sum(want == 0.0) > 0, layout.name  # hits, and inside
 
 
 def test_restarted_slots_equal(robot) -> None:

@@ -24,6 +24,8 @@ from oscar_kit.world.layout import (
     get_layout,
 )
 
+from .corpus import equal_to_rounding
+
 
 def _configs(rng, n):
     q = np.zeros((n, 6))
@@ -177,10 +179,12 @@ def test_serial_and_batched_agree_under_the_arm_layout(robot) -> None:
     w_in, w_out = ok.network.decode_neurons(labels, weights, 17)
     for mode in ("hand", "full_arm"):
         rules = ReachRules(mode=mode, sensors="arm")
-        a = BatchedBackend(robot).run(w_in, w_out, trials, rules)
+        a = BatchedBackend(robot, fused=False).run(w_in, w_out, trials, rules)
         b = SerialBackend(robot).run(w_in, w_out, trials, rules)
         for f in ("outcome", "moves", "final_q", "score"):
             np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+        # The default compiles the networks in full-arm mode (to rounding, no trial apart).
+        assert len(equal_to_rounding(BatchedBackend(robot).run(w_in, w_out, trials, rules), b)) == 0
 
 
 def test_noise_is_seeded_per_trial_and_bounded(robot) -> None:

@@ -510,3 +510,97 @@ def _arm_move(
                     result = KERNEL_FALLBACK
                     break
         code[r] = result
+
+
+@njit(cache=True, error_model="numpy")
+def _layout_read(
+    q: FloatArray,
+    scene: IntArray,
+    chain: Chain,
+    upto: int,
+    s_body: IntArray,
+    s_along: FloatArray,
+    s_radius: FloatArray,
+    s_dirs: FloatArray,
+    s_in_body: BoolArray,
+    floor: BoolArray,
+    center: FloatArray,
+    brot: FloatArray,
+    half: FloatArray,
+    valid: BoolArray,
+    range_cm: float,
+    out: FloatArray,
+) -> None:
+    """A sensor layout's noise-free readings [cm] (n, S) at configurations ``q`` (n, nq), as
+    :meth:`LayoutSensors.read_cm <oscar_kit.world.layout.LayoutSensors.read_cm>` reads them
+    from ``BatchContacts.body_poses`` (box obstacles and the floor; no meshes): each ray
+    starts on its body's surface, the floor is a plane, a box a slab test in its frame.
+
+    The operations are numpy's in its order: the body-frame directions as its ``einsum``
+    sums them, ``(r0 d0 + r2 d2) + r1 d1``; the box-frame origin and direction as its
+    ``matmul``, fused multiply-adds in index order (both checked at first use,
+    ``compiled.layout_reader``).
+    """
+    nj, nb = chain[0].shape[0], chain[3].shape[0]
+    rot, pos = np.empty((nj + 1, 3, 3)), np.empty((nj + 1, 3))
+    b_rot, b_pos, b_half = np.empty((nb, 3, 3)), np.empty((nb, 3)), np.empty((nb, 3))
+    nbox = center.shape[1]
+    o = np.empty(3)
+    d = np.empty(3)
+    for r in range(q.shape[0]):
+        s = scene[r]
+        _arm_pose_row(q[r], chain, upto, rot, pos, b_rot, b_pos, b_half)
+        for k in range(s_body.shape[0]):
+            b = s_body[k]
+            for a in range(3):
+                if s_in_body[k]:
+                    d[a] = (b_rot[b, a, 0] * s_dirs[k, 0] + b_rot[b, a, 2] * s_dirs[k, 2]) + (
+                        b_rot[b, a, 1] * s_dirs[k, 1]
+                    )
+                else:
+                    d[a] = s_dirs[k, a]
+                point = b_pos[b, a] + s_along[k] * b_half[b, a]
+                o[a] = point + s_radius[k] * d[a]
+            best = np.inf
+            if floor[s]:
+                if o[2] <= 0.0:
+                    plane = 0.0
+                elif d[2] < 0.0:
+                    plane = o[2] / -d[2]
+                else:
+                    plane = np.inf
+                best = min(best, plane)
+            for j in range(nbox):
+                if not valid[s, j]:
+                    continue
+                x0 = o[0] - center[s, j, 0]
+                x1 = o[1] - center[s, j, 1]
+                x2 = o[2] - center[s, j, 2]
+                t_near = -np.inf
+                t_far = np.inf
+                outside = False
+                for c in range(3):
+                    lo = _fma(
+                        x2, brot[s, j, 2, c], _fma(x1, brot[s, j, 1, c], x0 * brot[s, j, 0, c])
+                    )
+                    ld = _fma(
+                        d[2],
+                        brot[s, j, 2, c],
+                        _fma(d[1], brot[s, j, 1, c], d[0] * brot[s, j, 0, c]),
+                    )
+                    h = half[s, j, c]
+                    if abs(ld) < 1e-15:
+                        t_lo = -np.inf
+                        t_hi = np.inf
+                        if abs(lo) > h:
+                            outside = True
+                    else:
+                        t1 = (-h - lo) / ld
+                        t2 = (h - lo) / ld
+                        t_lo = min(t1, t2)
+                        t_hi = max(t1, t2)
+                    t_near = max(t_near, t_lo) if c > 0 else t_lo
+                    t_far = min(t_far, t_hi) if c > 0 else t_hi
+                if t_near <= t_far and t_far >= 0.0 and not outside:
+                    best = min(best, max(t_near, 0.0))
+            out[r, k] = min(best * 100.0, range_cm)

@@ -45,6 +45,7 @@ from oscar_kit.errors import InvalidArgument
 from oscar_kit.reach.rules import CODE_COLLISION, CODE_ILLEGAL
 from oscar_kit.world.contacts import BROAD_MARGIN_M, FLOOR_SLACK_M, BatchContacts
 from oscar_kit.world.kinematics import ChainKinematics
+from oscar_kit.world.layout import SensorLayout
 from oscar_kit.world.motion import ALLOWED, BRANCHING, SINGLES, SUBSTEP_M, MoveChecker
 from oscar_kit.world.sensors import SENSOR_DIRECTIONS, BatchSensors
 
@@ -548,6 +549,16 @@ class ArmKernel(_Observer):
         self.ctrl = np.array(robot.controlled, dtype=np.int64)
         self.lower = f64(robot.lower).copy()
         self.upper = f64(robot.upper).copy()
+        self._readers: dict[SensorLayout, LayoutReader | None] = {}
+
+    def layout_reader(self, layout: SensorLayout) -> LayoutReader | None:
+        """The (cached) compiled reader of ``layout``'s noise-free sensors on this arm, or
+        ``None`` where numpy must read them (this numpy build sums differently)."""
+        key = layout.without_noise()
+        if key not in self._readers:
+            reader = LayoutReader(self, key)
+            self._readers[key] = reader if reader.matches_numpy() else None
+        return self._readers[key]
 
     def poses(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Hand positions (n, 3) [m] and camera frames (n, 3, 3) of configurations (n, nq)."""
@@ -703,6 +714,92 @@ class ArmKernel(_Observer):
         return out
 
 
+class LayoutReader:
+    """A sensor layout's noise-free readings, compiled, for the arm and scenes of an
+    :class:`ArmKernel` (box obstacles and the floor): the body poses, the rays and their slab
+    and floor tests of :class:`~oscar_kit.world.layout.LayoutSensors` in one loop, equal to it
+    bit for bit (its ``einsum`` and ``matmul`` sums in their order, checked by
+    :meth:`matches_numpy` before use).
+
+    Args:
+        kernel: The full-arm kernel (its chain, boxes and floors).
+        layout: The layout (its noise is not applied here).
+    """
+
+    def __init__(self, kernel: ArmKernel, layout: SensorLayout) -> None:
+        from oscar_kit.world.layout import LayoutSensors
+
+        contacts = kernel.contacts
+        numpy_reader = LayoutSensors(
+            kernel.mover.contacts.scenes, layout, contacts.body_names, contacts.capsule_radius
+        )
+        self.kernel, self.layout = kernel, layout
+        self.body = _writable(numpy_reader.body, dtype=np.int64)
+        self.along = _writable(numpy_reader.along, dtype=np.float64)
+        self.radius = _writable(numpy_reader.radius, dtype=np.float64)
+        self.directions = _writable(numpy_reader.directions, dtype=np.float64)
+        self.in_body = _writable(numpy_reader.in_body, dtype=np.bool_)
+        self.range_cm = float(numpy_reader.range_cm)
+        bx = numpy_reader.boxes
+        self.boxes = tuple(
+            _writable(a, dtype=np.float64) for a in (bx.center, bx.rotation, bx.half)
+        )
+        self.valid = _writable(bx.index >= 0, dtype=np.bool_)
+        self.floor = _writable(numpy_reader.floor, dtype=np.bool_)
+
+    def read_cm(self, q: FloatArray, scene: IntArray) -> FloatArray:
+        """Noise-free readings [cm] (n, S) at configurations ``q`` (n, nq) in scenes ``scene``."""
+        k = self.kernel
+        out = np.empty((len(q), len(self.body)))
+        _k_arm()._layout_read(
+            _writable(q, dtype=np.float64),
+            _writable(scene, dtype=np.int64),
+            k.chain,
+            k.upto,
+            self.body,
+            self.along,
+            self.radius,
+            self.directions,
+            self.in_body,
+            self.floor,
+            *self.boxes,
+            self.valid,
+            self.range_cm,
+            out,
+        )
+        return out
+
+    def matches_numpy(self) -> bool:
+        """Whether this numpy build sums the reader's ``einsum`` (body-frame directions) and
+        ``matmul`` (rays in the box frames) as the kernel does, for this layout's shapes."""
+        if not _sums_match():
+            return False
+        rng = np.random.default_rng(77)
+        nb, n_s = self.kernel.contacts.n_bodies, len(self.body)
+        rot = rng.normal(size=(32, nb, 3, 3))
+        r = rot[:, self.body]
+        d = self.directions
+        want = np.einsum("nsij,sj->nsi", r, d)
+        got = (r[..., 0] * d[None, :, None, 0] + r[..., 2] * d[None, :, None, 2]) + (
+            r[..., 1] * d[None, :, None, 1]
+        )
+        o, b = rng.normal(size=(4, n_s, 3)), rng.normal(size=(3, 3))
+        want2 = o @ b
+        got2 = np.array(
+            [
+                [
+                    [
+                        _fma_py(x[2], b[2, c], _fma_py(x[1], b[1, c], x[0] * b[0, c]))
+                        for c in range(3)
+                    ]
+                    for x in row
+                ]
+                for row in o
+            ]
+        )
+        return bool(np.array_equal(want, got) and np.array_equal(want2, got2))
+
+
 @dataclass(frozen=True)
 class _Walked:
     """Where the kernel's walk of each move stopped: its sub-step count, the sub-step it
@@ -778,6 +875,7 @@ __all__ = [
     "SHAPE_SPHERE",
     "ArmKernel",
     "HandKernel",
+    "LayoutReader",
     "arm_kernel",
     "decide_inputs",
     "hand_kernel",

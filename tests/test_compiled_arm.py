@@ -263,6 +263,11 @@ def test_layout_reader_equals_layout_sensors(robot) -> None:
         np.testing.assert_array_equal(reader.read_cm(q, scene), want, err_msg=layout.name)
         seen = want < layout.range_cm
         assert seen.sum() > 3000 and np.sum(want == 0.0) > 0, layout.name  # hits, and inside
+    # The world hands the reader to both modes' lock-step loops; numpy reads where it must.
+    assert world.layout_reader(ARM_LAYOUT) is kernel.layout_reader(ARM_LAYOUT)
+    assert World(robot, _scenes(), kernel="numpy").layout_reader(ARM_LAYOUT) is None
+    ball = ok.Scene([trimesh.creation.icosphere(radius=0.1)], floor=True)
+    assert World(robot, [ball]).layout_reader(ARM_LAYOUT) is None
 
 
 def test_restarted_slots_equal(robot) -> None:

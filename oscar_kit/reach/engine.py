@@ -199,9 +199,9 @@ class Lockstep:
             trial_noise_keys(self.layout, q0, target, sc) if self.layout.noisy else []
         )
         #: The compiled move where it applies, else ``None``: numpy. Hand mode: with the
-        #: paper's noise-free sensors (which it reads too); full arm: with any sensors, all
-        #: read compiled (the paper's noise-free ones by ``observe``, the others, and noisy
-        #: paper ones, by its ``layout_reader``; noise added by numpy).
+        #: paper's noise-free sensors (which it reads too); full arm: with any sensors (the
+        #: paper's noise-free ones read by the kernel). Other layouts are read by the world's
+        #: compiled ``layout_reader`` where it applies, in either mode; noise added by numpy.
         self.kernel: HandKernel | ArmKernel | None = None
         if self.layout.is_paper or self._full_arm:
             self.kernel = world.kernel(rules.mode)
@@ -282,15 +282,14 @@ class Lockstep:
         )
 
     def _sensors_cm(self, idx: IntArray, q: FloatArray, hand: FloatArray) -> FloatArray:
-        """The layout's readings of rows ``idx`` (compiled in full-arm mode where the arm kernel
-        applies, :class:`~oscar_kit.world.compiled.LayoutReader`; else numpy; the paper's
-        noise-free sensors are read by :meth:`_observe`), with its noise if any: the
+        """The layout's readings of rows ``idx`` (compiled in either mode where the full-arm
+        kernel applies, :meth:`World.layout_reader <oscar_kit.world.model.World.layout_reader>`;
+        else numpy; the paper's noise-free sensors with a compiled move are read by
+        :meth:`_observe`), with its noise if any: the
         noise of a trial's observation after ``m`` moves is drawn from the stream
         ``(layout seed, trial key, m)``, so reading it twice gives the same values."""
         layout, scene = self.layout, self.scene[idx]
-        reader = None
-        if isinstance(self.kernel, ArmKernel):
-            reader = self.kernel.layout_reader(layout)
+        reader = self.world.layout_reader(layout)
         if reader is not None:  # compiled, equal to LayoutSensors bit for bit
             clean = reader.read_cm(q, scene)
         elif layout.without_noise() == PAPER_LAYOUT:

@@ -18,7 +18,7 @@ from oscar_kit.collision import CollisionChecker, Mode, check_mode
 from oscar_kit.errors import InvalidArgument, check_choice
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import Scene
-from oscar_kit.world.compiled import ArmKernel, HandKernel, arm_kernel, hand_kernel
+from oscar_kit.world.compiled import ArmKernel, HandKernel, LayoutReader, arm_kernel, hand_kernel
 from oscar_kit.world.contacts import BatchContacts
 from oscar_kit.world.kinematics import ChainKinematics
 from oscar_kit.world.layout import LayoutSensors, SensorLayout
@@ -96,6 +96,17 @@ class World:
             )
             self._motion[mode] = MoveChecker(contacts)
         return self._motion[mode]
+
+    def layout_reader(self, layout: SensorLayout) -> LayoutReader | None:
+        """The compiled reader of ``layout``'s noise-free sensors (in either mode: it reads
+        the whole arm's body poses, as :meth:`layout_sensors`), or ``None`` where numpy reads
+        them (``kernel="numpy"``, or a world the compiled full-arm move does not cover)."""
+        if self.kernel_choice == "numpy":
+            return None
+        if "full_arm" not in self._kernels:
+            self._kernels["full_arm"] = arm_kernel(self.motion("full_arm"), self.sensors)
+        kernel = self._kernels["full_arm"]
+        return kernel.layout_reader(layout) if isinstance(kernel, ArmKernel) else None
 
     def kernel(self, mode: Mode) -> HandKernel | ArmKernel | None:
         """The compiled move of ``mode``, or ``None`` where the numpy path runs.

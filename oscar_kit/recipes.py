@@ -246,8 +246,9 @@ RECIPES: dict[str, Recipe] = {
                         0,
                         "beyond the paper",
                         "no polish in full-arm mode yet: its trials step through the "
-                        "lock-step loop with numpy forward passes (hand mode runs each trial "
-                        "in one fused compiled loop), which makes a polish many times slower.",
+                        "lock-step loop, with python-fcl's narrow phase between the compiled "
+                        "steps (hand mode runs each trial in one fused compiled loop, 6-7x "
+                        "the moves per second), which makes a polish many times slower.",
                     ),
                 ),
             ),

@@ -442,7 +442,7 @@ def _sigmoid(x: float) -> float:
     return 0.5 * (1.0 + t)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _decide_row(
     w1: FloatArray,
     w2: FloatArray,

@@ -350,8 +350,9 @@ class HandKernel(_Observer):
 
         Two things differ from the step loop's arithmetic, both within rounding:
 
-        * the forward pass sums each unit's inputs in order and takes the logistic as
-          ``1 / (1 + exp(-x))`` with the C library's ``exp``, so its outputs equal
+        * the forward pass (``_kernels._decide_row``, shared with :meth:`ArmKernel.decide`)
+          sums each unit's inputs in order and takes the logistic as ``0.5 (1 + t)`` with
+          ``t = 1 - 2 / (exp(x) + 1)`` (the C library's ``exp``), so its outputs equal
           :func:`oscar_kit.network.forward`'s (an ``einsum`` and numpy's SIMD ``tanh``) to a
           few units in the last place, not bit for bit;
         * the sphere-box contact is decided in closed form, as python-fcl's sphere-box test

@@ -149,9 +149,11 @@ class ReachTask:
             sensors = self.world.sensors.read_cm(hand[None, :], _SCENE0)[0]
         else:
             arm = self.world.contacts("full_arm").body_poses(q_ro[None, :])
-            sensors = self.world.layout_sensors(layout).read_cm(
-                arm.rotation, arm.translation, arm.half_axis, _SCENE0
-            )[0]
+            sensors = layout.encode(
+                self.world.layout_sensors(layout).read_cm(
+                    arm.rotation, arm.translation, arm.half_axis, _SCENE0
+                )[0]
+            )
         rotation = poses.camera_rotation
         if rotation is None:  # body_poses(camera=True) always has it
             raise InvalidArgument("camera rotations are needed for the target offset")

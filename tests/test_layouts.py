@@ -240,3 +240,51 @@ def test_the_env_observes_the_layout(robot) -> None:
     obs, _ = env.reset(seed=3)
     assert env.observation_space.shape == (17,) and obs.shape == (17,)
     assert env.observation_space.contains(obs)
+
+
+@pytest.mark.parametrize(
+    ("distance", "proximity"), [("paper", "paper_proximity"), ("paper_camera", "camera_proximity")]
+)
+def test_proximity_reads_the_range_minus_the_distance(robot, distance, proximity, tmp_path) -> None:
+    from oscar_kit.bench.workloads import protocol_batch
+    from oscar_kit.reach.engine import Lockstep
+
+    near, prox = get_layout(distance), get_layout(proximity)
+    assert prox.reading == "proximity" and not prox.is_paper
+    assert get_layout(prox.to_dict()) == prox  # the rule survives a file
+    trials = protocol_batch(robot, seed=0).take(np.arange(120))
+    world = World(robot, ok.paper_scenes())
+    a = Lockstep(world, ReachRules(sensors=near), trials.start_q, trials.target, trials.placement)
+    b = Lockstep(world, ReachRules(sensors=prox), trials.start_q, trials.target, trials.placement)
+    rng = np.random.default_rng(5)
+    seen_close = 0
+    while a.running:
+        sa, sb = a.inputs(), b.inputs()
+        np.testing.assert_array_equal(sa.trial, sb.trial)
+        np.testing.assert_array_equal(sb.sensors_cm, 10.0 - sa.sensors_cm)
+        np.testing.assert_array_equal(sb.offset_cm, sa.offset_cm)
+        seen_close += int((sa.sensors_cm < 10.0).any(axis=1).sum())
+        dq = rng.uniform(-1, 1, size=(len(sa), 3)) * np.radians(5.0)
+        stop = np.zeros(len(sa), dtype=bool)
+        a.step(stop, dq)
+        b.step(stop, dq)
+    assert seen_close > 50  # the comparison saw obstacles, not only clear sensors
+    # The one-arm observation agrees with the batch, and a network keeps its rule in its file.
+    task = ok.ReachTask(robot, ok.paper_scene(0), rules=ReachRules(sensors=prox))
+    q = trials.start_q[0]
+    obs = task.observe(q, trials.target[0], 0)
+    far = ok.ReachTask(robot, ok.paper_scene(0), rules=ReachRules(sensors=near))
+    np.testing.assert_array_equal(
+        obs.sensors_cm, 10.0 - far.observe(q, trials.target[0], 0).sensors_cm
+    )
+    labels = rng.integers(0, 16, size=(16, 12))
+    net = ok.ControllerNetwork(
+        labels, rng.normal(size=(16, 12)), metadata={"sensors": prox.to_dict()}
+    )
+    back = ok.ControllerNetwork.load(net.save(tmp_path / "p.npz"))
+    assert back.layout == prox and back.rules.sensors.reading == "proximity"
+
+
+def test_an_unknown_reading_is_refused() -> None:
+    with pytest.raises(ok.errors.UnknownName, match="reading"):
+        PAPER_LAYOUT.replace(reading="inverse")

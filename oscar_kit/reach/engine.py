@@ -287,7 +287,9 @@ class Lockstep:
         else numpy; the paper's noise-free sensors with a compiled move are read by
         :meth:`_observe`), with its noise if any: the
         noise of a trial's observation after ``m`` moves is drawn from the stream
-        ``(layout seed, trial key, m)``, so reading it twice gives the same values."""
+        ``(layout seed, trial key, m)``, so reading it twice gives the same values; then the
+        layout's reading rule (:meth:`SensorLayout.encode
+        <oscar_kit.world.layout.SensorLayout.encode>`)."""
         layout, scene = self.layout, self.scene[idx]
         reader = self.world.layout_reader(layout)
         if reader is not None:  # compiled, equal to LayoutSensors bit for bit
@@ -300,11 +302,11 @@ class Lockstep:
                 poses.rotation, poses.translation, poses.half_axis, scene
             )
         if not layout.noisy:
-            return clean
+            return layout.encode(clean)
         rngs = [
             np.random.default_rng([*self._noise_keys[int(i)], int(self.moves[int(i)])]) for i in idx
         ]
-        return add_noise(layout, clean, rngs)
+        return layout.encode(add_noise(layout, clean, rngs))
 
     def step(self, stop: npt.ArrayLike, dq: npt.ArrayLike) -> None:
         """One move of every running trial: stop it, or step its controlled joints by ``dq``.

@@ -44,6 +44,10 @@ from oscar_kit.world.sensors import (
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 Frame = Literal["world", "body"]
+Reading = Literal["distance", "proximity"]
+#: How a layout's sensors report: ``"distance"`` (the paper's: the distance to the obstacle,
+#: the range when clear) or ``"proximity"`` (the range minus that distance: 0 when clear).
+READINGS: tuple[Reading, ...] = ("distance", "proximity")
 
 #: The paper's six directions: world −x, +x, −y, +y, +z, −z.
 WORLD_SIX: tuple[tuple[float, float, float], ...] = tuple(
@@ -115,6 +119,13 @@ class SensorLayout:
         seed: Seed of the noise; each trial draws from its own stream, keyed on this seed and
             the trial (its start, target and scene), so a trial's noise does not depend on the
             batch it runs in.
+        reading: What a sensor reports (:data:`READINGS`): ``"distance"``, the paper's (the
+            distance in cm, the range when nothing is seen), or ``"proximity"``, the range
+            minus that distance (0 when clear, the range at contact; *beyond the paper*). A
+            network reads the same geometry either way; under ``"proximity"`` a clear sensor
+            adds nothing to a hidden unit, so the weights that react to an obstacle are not
+            also the hidden units' constant input in free space (``docs/recipes.md``). Noise
+            and dropout act on the distance, before the reading is formed.
     """
 
     name: str
@@ -123,6 +134,7 @@ class SensorLayout:
     noise_cm: float = 0.0
     dropout: float = 0.0
     seed: int = 0
+    reading: Reading = "distance"
     _names: tuple[str, ...] = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -138,6 +150,8 @@ class SensorLayout:
             raise InvalidArgument(f"dropout must be a probability in [0, 1), got {self.dropout!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise InvalidArgument(f"seed must be an integer >= 0, got {self.seed!r}")
+        if self.reading not in READINGS:
+            raise UnknownName("sensor reading", self.reading, list(READINGS))
         names: list[str] = []
         for site in self.sites:
             if site.body == "hand" and site.directions == WORLD_SIX and site.frame == "world":
@@ -177,6 +191,13 @@ class SensorLayout:
         """The reading of a clear sensor [cm] (exactly 10.0 for the paper's 10 cm)."""
         return round(self.range_m * 100.0, 9)
 
+    def encode(self, distance_cm: FloatArray) -> FloatArray:
+        """The readings the controllers see, from the sensors' distances [cm] (the range when
+        clear): the distances themselves, or ``range - distance`` under ``"proximity"``."""
+        if self.reading == "distance":
+            return distance_cm
+        return self.range_cm - distance_cm
+
     def without_noise(self) -> SensorLayout:
         """The same sensors, noise-free."""
         return replace(self, noise_cm=0.0, dropout=0.0, seed=0)
@@ -204,6 +225,8 @@ class SensorLayout:
             "noise_cm": self.noise_cm,
             "dropout": self.dropout,
             "seed": self.seed,
+            # Written only when not the paper's, so older layouts' dicts stay as they were.
+            **({"reading": self.reading} if self.reading != "distance" else {}),
         }
 
     @classmethod
@@ -227,6 +250,7 @@ class SensorLayout:
                 float(data.get("noise_cm", 0.0)),
                 float(data.get("dropout", 0.0)),
                 int(data.get("seed", 0)),
+                data.get("reading", "distance"),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidArgument(f"not a sensor layout: {exc}") from exc
@@ -262,12 +286,25 @@ PAPER_CAMERA_LAYOUT = SensorLayout(
     "paper_camera", (SensorSite("hand", "hand", 0.0, WORLD_SIX, "body"),)
 )
 
+#: The paper's six hand sensors reporting proximity (10 cm minus the distance: 0 when clear)
+#: instead of the distance (*beyond the paper*, which reports the distance; ``recipes.md``).
+PAPER_PROXIMITY_LAYOUT = SensorLayout(
+    "paper_proximity", (SensorSite("hand", "hand"),), reading="proximity"
+)
+
+#: ``paper_camera`` reporting proximity.
+CAMERA_PROXIMITY_LAYOUT = SensorLayout(
+    "camera_proximity", (SensorSite("hand", "hand", 0.0, WORLD_SIX, "body"),), reading="proximity"
+)
+
 #: The shipped layouts by name.
 LAYOUTS: dict[str, SensorLayout] = {
     "paper": PAPER_LAYOUT,
     "arm": ARM_LAYOUT,
     "paper_20cm": PAPER_20CM_LAYOUT,
     "paper_camera": PAPER_CAMERA_LAYOUT,
+    "paper_proximity": PAPER_PROXIMITY_LAYOUT,
+    "camera_proximity": CAMERA_PROXIMITY_LAYOUT,
 }
 
 

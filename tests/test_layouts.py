@@ -288,3 +288,24 @@ def test_proximity_reads_the_range_minus_the_distance(robot, distance, proximity
 def test_an_unknown_reading_is_refused() -> None:
     with pytest.raises(ok.errors.UnknownName, match="reading"):
         PAPER_LAYOUT.replace(reading="inverse")
+
+
+@pytest.mark.parametrize("mode", ["hand", "full_arm"])
+def test_proximity_on_every_back_end(robot, mode) -> None:
+    from oscar_kit.bench.workloads import protocol_batch
+    from oscar_kit.rollout import SerialBackend
+
+    trials = protocol_batch(robot, seed=0).take(np.arange(0, 587, 5))
+    w_in, w_out = random_networks(np.random.default_rng(8), len(trials), weight_sd=0.5)
+    rules = ReachRules(mode=mode, sensors="paper_proximity")
+    serial = SerialBackend(robot).run(w_in, w_out, trials, rules)
+    step = BatchedBackend(robot, fused=False).run(w_in, w_out, trials, rules)
+    for f in ("outcome", "moves", "final_q", "score"):
+        np.testing.assert_array_equal(getattr(step, f), getattr(serial, f), err_msg=f)
+    # The compiled loops apply the reading themselves: to rounding, no trial apart.
+    assert (
+        len(equal_to_rounding(BatchedBackend(robot).run(w_in, w_out, trials, rules), serial)) == 0
+    )
+    # The reading matters: the same networks under the distance reading move otherwise.
+    other = BatchedBackend(robot).run(w_in, w_out, trials, ReachRules(mode=mode))
+    assert not np.array_equal(other.final_q, serial.final_q)

@@ -199,11 +199,12 @@ class Lockstep:
             trial_noise_keys(self.layout, q0, target, sc) if self.layout.noisy else []
         )
         #: The compiled move where it applies, else ``None``: numpy. Hand mode: with the
-        #: paper's noise-free sensors (which it reads too); full arm: with any sensors (the
-        #: paper's noise-free ones read by the kernel). Other layouts are read by the world's
-        #: compiled ``layout_reader`` where it applies, in either mode; noise added by numpy.
+        #: paper's noise-free sensors in either reading (which it reads too); full arm: with
+        #: any sensors (the paper's noise-free ones read by the kernel). Other layouts are read
+        #: by the world's compiled ``layout_reader`` where it applies, in either mode; noise
+        #: added by numpy.
         self.kernel: HandKernel | ArmKernel | None = None
-        if self.layout.is_paper or self._full_arm:
+        if self.layout.paper_geometry or self._full_arm:
             self.kernel = world.kernel(rules.mode)
         self._hand, self._camera, self._poses = self._poses_of(self._q)
         self.start_hand = self._hand.copy()
@@ -265,8 +266,9 @@ class Lockstep:
         if camera is None:  # body_poses(camera=True) always has it
             raise InvalidArgument("camera rotations are needed for the target offset")
         target = self.target[idx]
-        if self.kernel is not None and self.layout.is_paper:
-            offset_cm, sensors_cm = self.kernel.observe(hand, camera, target, self.scene[idx])
+        if self.kernel is not None and self.layout.paper_geometry:
+            offset_cm, distance_cm = self.kernel.observe(hand, camera, target, self.scene[idx])
+            sensors_cm = self.layout.encode(distance_cm)
         else:
             offset_cm = capped_offsets_cm(camera_offsets_m(target - hand, camera))
             sensors_cm = self._sensors_cm(idx, q, hand)
@@ -504,6 +506,7 @@ class Lockstep:
             self.rules.step_limit_rad,
             self.rules.max_moves,
             self.rules.saturate,
+            self.layout.reading == "proximity",
         )
         bad = np.flatnonzero(status == RUN_NONFINITE)
         if len(bad):  # the first to fail in the step loop: fewest moves, then lowest trial

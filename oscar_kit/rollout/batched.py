@@ -142,7 +142,7 @@ class BatchedBackend(RolloutBackend):
         """Whether a batch's cost under ``rules`` grows with its trials (the fused compiled
         loop, trial by trial) rather than staying nearly flat (the numpy lock-step loop,
         whose cost is mostly per move of the whole batch): splitting a batch pays only then."""
-        if not self.fused or not rules.sensors.is_paper:
+        if not self.fused or not rules.sensors.paper_geometry:
             return False
         return isinstance(self.world.kernel(rules.mode), HandKernel)
 

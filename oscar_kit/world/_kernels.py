@@ -536,12 +536,14 @@ def _run_networks(
     safe_d: FloatArray,
     range_cm: float,
     cap_cm: float,
+    proximity: bool,
 ) -> None:
     """Run trials ``todo`` to their ends with their networks; ``status`` gets each end.
 
-    Per trial and move: observe, the network's forward pass (inputs summed in order), the
-    action rule of ``decode_actions``, the move and its check, with the sphere-box contact
-    decided in closed form.
+    Per trial and move: observe (the sensors as ``range_cm`` minus their distance if
+    ``proximity``, the layout reading of ``SensorLayout.encode``), the network's forward pass
+    (inputs summed in order), the action rule of ``decode_actions``, the move and its check,
+    with the sphere-box contact decided in closed form.
     """
     nj = parents.shape[0]
     rot = np.empty((nj + 1, 3, 3))
@@ -584,6 +586,9 @@ def _run_networks(
                 x_offset,
                 x_sensors,
             )
+            if proximity:
+                for d in range(6):
+                    x_sensors[d] = range_cm - x_sensors[d]
             decided = _decide_row(w1, w2, x, hid, out, nc, step_rad, dq)
             if decided != RUN_MOVE:
                 status[t] = decided

@@ -341,12 +341,14 @@ class HandKernel(_Observer):
         step_rad: float,
         max_moves: int,
         saturate: bool,
+        proximity: bool = False,
     ) -> tuple[IntArray, FloatArray]:
         """Run every trial to its end, trial *i* moved by network *i* (the fused loop).
 
         ``q``, ``hand``, ``camera`` and ``moves`` are the trials' state now, updated in place
         (C-contiguous float64 / int64). Returns each trial's ``RUN_*`` end state and its last
-        network outputs (n, 7).
+        network outputs (n, 7). ``proximity``: the sensors read as the range minus their
+        distance (the ``"proximity"`` reading of a layout with the paper's sensors).
 
         Two things differ from the step loop's arithmetic, both within rounding:
 
@@ -409,6 +411,7 @@ class HandKernel(_Observer):
             self.safe_d,
             self.range_cm,
             TARGET_CAP_CM,
+            bool(proximity),
         )
         return status, outputs
 

@@ -182,6 +182,12 @@ class SensorLayout:
         return self.without_noise() == PAPER_LAYOUT and self.noise_cm == 0 and self.dropout == 0
 
     @property
+    def paper_geometry(self) -> bool:
+        """Whether these are the paper's six hand sensors, noise-free, in either reading
+        (the compiled hand-mode path, which applies the reading itself)."""
+        return replace(self, reading="distance").is_paper
+
+    @property
     def noisy(self) -> bool:
         """Whether readings get noise or dropout."""
         return self.noise_cm > 0.0 or self.dropout > 0.0

@@ -37,6 +37,8 @@ import numpy as np
 
 from oscar_kit.errors import FileFormatError, InvalidArgument
 from oscar_kit.evolution import CHECKPOINT, EvolutionConfig, EvolutionRun, generations_to
+from oscar_kit.evolution.polish import CHECKPOINT as POLISH_CHECKPOINT
+from oscar_kit.evolution.run import POLISH_HISTORY
 from oscar_kit.sane import SANEParams
 
 SWEEP_FORMAT = "oscar_kit.Sweep"
@@ -146,12 +148,17 @@ def _execute(spec: RunSpec) -> dict[str, Any]:
 def _run_or_read(spec: RunSpec) -> dict[str, Any]:
     out = spec.out_dir
     report_path = out / "final_report.json"
+    config_path = out / "config.json"
     if report_path.is_file() and (out / "history.json").is_file():
         history = json.loads((out / "history.json").read_text())
-        saved = json.loads((out / "config.json").read_text())
+        saved = json.loads(config_path.read_text())
         same = spec.config.same_run(saved) and spec.config.same_polish(saved)
         if same and len(history) == spec.config.generations and _same_primary(spec):
             return _row(spec, history, json.loads(report_path.read_text()))
+    if config_path.is_file() and not spec.config.same_polish(json.loads(config_path.read_text())):
+        # Other polish settings: SANE's part resumes, the polish starts again from its champion.
+        for name in (POLISH_CHECKPOINT, POLISH_HISTORY):
+            (out / name).unlink(missing_ok=True)
     command = spec.command or f"oscar-kit sweep (variant {spec.variant}, seed {spec.seed})"
     run = EvolutionRun(spec.config, out, progress=False, command=command)
     # The sweep owns its run folders: a run is resumed from its checkpoint, or, if it left

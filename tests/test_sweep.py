@@ -196,3 +196,10 @@ def test_a_polish_added_later_resumes_and_a_stale_secondary_is_rerun(tmp_path) -
     run_specs([secondary()], workers=1, progress=False)
     rerun = ControllerNetwork.load(tmp_path / "secondary" / "best.npz")
     assert rerun.metadata["primary_digest"] == network_digest(after)
+    # A changed polish re-polishes SANE's finished champion (its old polish state is dropped).
+    longer = run_specs([primary(**{**polish, "polish_generations": 5})], workers=1, progress=False)
+    assert longer[0]["history"] == first["history"]
+    polished = ControllerNetwork.load(primary_npz)
+    assert polished.metadata["polish"]["polish_generations"] == 5
+    rows = (tmp_path / "primary" / "polish_history.csv").read_text().splitlines()
+    assert rows[-1].split(",")[0] == "5"

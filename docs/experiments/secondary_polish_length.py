@@ -1,0 +1,48 @@
+"""A reproduction's secondary, polished longer: its finished SANE part is reused, the polish
+runs again for N generations, and both protocols' two-stage precision are printed.
+
+Usage: ``python docs/experiments/secondary_polish_length.py REPRO_DIR SEED N OUT_DIR``, where
+``REPRO_DIR`` is an ``oscar-kit reproduce`` output folder (its
+``default/hand/secondary_seedSEED`` run is copied to ``OUT_DIR/seedSEED`` first). About 6 min
+for N = 1,200 on one core (``docs/recipes.md``).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import oscar_kit as ok
+from oscar_kit.evaluation import validation_targets
+from oscar_kit.evolution import EvolutionRun
+from oscar_kit.rollout.evaluate import two_stage_precision
+from oscar_kit.sweep import config_from_dict
+
+
+def main(repro: Path, seed: int, generations: int, out_dir: Path) -> None:
+    src = repro / "default" / "hand" / f"secondary_seed{seed}"
+    dst = out_dir / f"seed{seed}"
+    if not dst.exists():
+        shutil.copytree(src, dst)
+        for name in ("polish_checkpoint.pkl", "polish_history.csv", "best.npz", "validation.json"):
+            (dst / name).unlink(missing_ok=True)
+        (dst / "final_report.json").unlink(missing_ok=True)
+    settings = json.loads((dst / "config.json").read_text())
+    settings.update(polish_generations=generations, final_protocol=False)
+    EvolutionRun(config_from_dict(settings), dst, progress=False).run(resume=True)
+    primary = ok.ControllerNetwork.load(settings["primary_path"])
+    secondary = ok.ControllerNetwork.load(dst / "best.npz")
+    report = {
+        "seed": seed,
+        "polish_generations": generations,
+        "validation": two_stage_precision(primary, secondary, targets=validation_targets()),
+        "test": two_stage_precision(primary, secondary),
+    }
+    print(json.dumps(report))
+    (dst / "precision.json").write_text(json.dumps(report))
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), Path(sys.argv[4]))

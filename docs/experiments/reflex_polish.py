@@ -21,22 +21,17 @@ BLOCKED PENALTY OUT.json``; ``docs/recipes.md`` has the runs.
 
 from __future__ import annotations
 
-import json
 import sys
-import time
 from pathlib import Path
 
-import cma
 import numpy as np
 import numpy.typing as npt
-from shaped_polish import clearance_cm, dense_copy
+from shaped_polish import clearance_cm, dense_copy, save_and_report, search
 
 import oscar_kit as ok
-from oscar_kit.evaluation import validation_targets
 from oscar_kit.evolution.trials import TrialRunner, TrialSet, sample_trials
 from oscar_kit.network import decode_neurons
 from oscar_kit.reach.rules import OUTCOMES
-from oscar_kit.rollout.evaluate import evaluate_networks
 from oscar_kit.targets import paper_targets
 from oscar_kit.world.layout import get_layout
 
@@ -111,41 +106,17 @@ def main(argv: list[str]) -> None:
         return float(np.mean((res.final_distance_cm < 10.0) & ~hit)), float(np.mean(hit))
 
     x0 = net.weights[:, SENSOR_GENES].ravel().copy()
-    es = cma.CMAEvolutionStrategy(x0, 0.5, {"seed": seed + 1, "popsize": 32, "verbose": -9})
-    best = (select_score(x0), x0.copy(), 0)
-    print("start", best[0], flush=True)
-    t0 = time.time()
-    for g in range(gens):
-        trials = draw(g)
-        x = np.array(es.ask())
-        es.tell(list(x), list(loss(x, trials)))
-        if (g + 1) % 10 == 0:
-            s = select_score(np.asarray(es.mean))
-            if s[0] > best[0][0]:
-                best = (s, np.asarray(es.mean).copy(), g + 1)
-            print(g + 1, s, f"{time.time() - t0:.0f}s", flush=True)
+    score, x, generation, t0 = search(x0, 0.5, seed, gens, draw, loss, select_score)
     kept = ok.ControllerNetwork(
         net.labels,
-        weights_of(best[1][None, :])[0],
+        weights_of(x[None, :])[0],
         "primary",
         meta,
         net.input_scale,
         net.output_scale,
     )
-    kept.save(out.with_suffix(".npz"))
-    val = evaluate_networks(kept, targets=validation_targets(), seed=0)
-    val0 = evaluate_networks(net, targets=validation_targets(), seed=0)
-    report = {
-        "path": path,
-        "layout": layout,
-        "best_gen": best[2],
-        "select": best[0],
-        "validation_start": [val0.pct_within_10cm, val0.pct_collision],
-        "validation": [val.pct_within_10cm, val.pct_collision, val.mean_final_distance_cm],
-        "wall_s": time.time() - t0,
-    }
-    print(json.dumps(report), flush=True)
-    out.write_text(json.dumps(report))
+    report = {"path": path, "layout": layout, "best_gen": generation, "select": score}
+    save_and_report(kept, net, out, report, t0)
 
 
 if __name__ == "__main__":

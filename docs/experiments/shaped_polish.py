@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import cma
@@ -87,6 +88,56 @@ def dense_copy(net: ok.ControllerNetwork) -> ok.ControllerNetwork:
     )
 
 
+def search(
+    x0: FloatArray,
+    sigma: float,
+    seed: int,
+    gens: int,
+    draw: Callable[[int], TrialSet],
+    loss: Callable[[FloatArray, TrialSet], FloatArray],
+    select_score: Callable[[FloatArray], tuple[float, float]],
+) -> tuple[tuple[float, float], FloatArray, int, float]:
+    """CMA-ES from ``x0`` (32 candidates a generation on the trials ``draw(g)``); every 10
+    generations its mean is scored by ``select_score`` and the best kept. Returns the kept
+    score, point and generation (0: the start), and the start time."""
+    es = cma.CMAEvolutionStrategy(x0, sigma, {"seed": seed + 1, "popsize": 32, "verbose": -9})
+    best = (select_score(x0), x0.copy(), 0)
+    print("start", best[0], flush=True)
+    t0 = time.time()
+    for g in range(gens):
+        trials = draw(g)
+        x = np.array(es.ask())
+        es.tell(list(x), list(loss(x, trials)))
+        if (g + 1) % 10 == 0:
+            s = select_score(np.asarray(es.mean))
+            if s[0] > best[0][0]:
+                best = (s, np.asarray(es.mean).copy(), g + 1)
+            print(g + 1, s, f"{time.time() - t0:.0f}s", flush=True)
+    return best[0], best[1], best[2], t0
+
+
+def save_and_report(
+    kept: ok.ControllerNetwork,
+    start: ok.ControllerNetwork,
+    out: Path,
+    report: dict[str, object],
+    t0: float,
+) -> None:
+    """Save the kept network beside ``out`` and write ``report`` with both networks'
+    validation protocol (within 10 cm, collisions [, mean distance])."""
+    kept.save(out.with_suffix(".npz"))
+    val = evaluate_networks(kept, targets=validation_targets(), seed=0)
+    val0 = evaluate_networks(start, targets=validation_targets(), seed=0)
+    report = {
+        **report,
+        "validation_start": [val0.pct_within_10cm, val0.pct_collision],
+        "validation": [val.pct_within_10cm, val.pct_collision, val.mean_final_distance_cm],
+        "wall_s": time.time() - t0,
+    }
+    print(json.dumps(report), flush=True)
+    out.write_text(json.dumps(report))
+
+
 def main(argv: list[str]) -> None:
     path, seed, gens, n_trials = argv[0], int(argv[1]), int(argv[2]), int(argv[3])
     penalty, lam, c0, out = float(argv[4]), float(argv[5]), float(argv[6]), Path(argv[7])
@@ -122,45 +173,23 @@ def main(argv: list[str]) -> None:
         hit = res.outcome == COLLISION
         return float(np.mean((res.final_distance_cm < 10.0) & ~hit)), float(np.mean(hit))
 
-    x0 = net.weights.ravel().copy()
-    es = cma.CMAEvolutionStrategy(x0, 0.3, {"seed": seed + 1, "popsize": 32, "verbose": -9})
-    best = (select_score(x0), x0.copy(), 0)
-    print("start", best[0], flush=True)
-    t0 = time.time()
-    for g in range(gens):
+    def draw(g: int) -> TrialSet:
         rngs = [np.random.default_rng([seed, 7, g, j]) for j in range(n_trials)]
-        trials = sample_trials(robot, paper_targets().train, rngs, runner)
-        x = np.array(es.ask())
-        es.tell(list(x), list(loss(x, trials)))
-        if (g + 1) % 10 == 0:
-            s = select_score(np.asarray(es.mean))
-            if s[0] > best[0][0]:
-                best = (s, np.asarray(es.mean).copy(), g + 1)
-            print(g + 1, s, f"{time.time() - t0:.0f}s", flush=True)
+        return sample_trials(robot, paper_targets().train, rngs, runner)
+
+    score, x, generation, t0 = search(
+        net.weights.ravel().copy(), 0.3, seed, gens, draw, loss, select_score
+    )
     kept = ok.ControllerNetwork(
         labels,
-        best[1].reshape(net.weights.shape),
+        x.reshape(net.weights.shape),
         "primary",
         dict(net.metadata),
         net.input_scale,
         net.output_scale,
     )
-    kept.save(out.with_suffix(".npz"))
-    val = evaluate_networks(kept, targets=validation_targets(), seed=0)
-    val0 = evaluate_networks(net, targets=validation_targets(), seed=0)
-    report = {
-        "path": path,
-        "best_gen": best[2],
-        "select": best[0],
-        "penalty": penalty,
-        "lam": lam,
-        "c0_cm": c0,
-        "validation_start": [val0.pct_within_10cm, val0.pct_collision],
-        "validation": [val.pct_within_10cm, val.pct_collision, val.mean_final_distance_cm],
-        "wall_s": time.time() - t0,
-    }
-    print(json.dumps(report), flush=True)
-    out.write_text(json.dumps(report))
+    report = {"path": path, "best_gen": generation, "select": score, "penalty": penalty}
+    save_and_report(kept, net, out, {**report, "lam": lam, "c0_cm": c0}, t0)
 
 
 if __name__ == "__main__":

@@ -144,11 +144,12 @@ def _replace(knobs: tuple[Knob, ...], *changes: Knob) -> tuple[Knob, ...]:
 
 SECONDARY_POLISH = Knob(
     "polish_generations",
-    300,
+    1200,
     "beyond the paper",
-    "300 CMA-ES generations after the secondary's SANE, kept by the share of selection "
-    "trials within 1 cm: on seed 0 the mean final distance where the primary ended within "
-    "10 cm fell from 1.72 to 0.87 cm on the validation protocol (docs/recipes.md).",
+    "1,200 CMA-ES generations after the secondary's SANE, kept by the share of selection "
+    "trials within 1 cm: over the 10 reproduction runs, paired, the mean final distance where "
+    "the primary ended within 10 cm fell from 1.23 cm (300 generations) to 0.85 cm on the "
+    "validation protocol, every run gaining; about 6 minutes a run (docs/recipes.md).",
 )
 
 _DEFAULT_KNOBS = _replace(

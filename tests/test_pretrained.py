@@ -70,9 +70,9 @@ def test_two_stage_hand_on_the_full_protocol(robot) -> None:
     report = ok.evaluate(
         pretrained_two_stage("hand"), mode="hand", seed=0, robot=robot, max_moves=80
     )
-    assert report.pct_within_10cm == pytest.approx(87.053, abs=1e-3)
-    assert report.pct_within_1cm == pytest.approx(52.470, abs=1e-3)
-    assert report.mean_final_distance_cm == pytest.approx(10.185, abs=1e-3)
+    assert report.pct_within_10cm == pytest.approx(87.223, abs=1e-3)
+    assert report.pct_within_1cm == pytest.approx(68.654, abs=1e-3)
+    assert report.mean_final_distance_cm == pytest.approx(9.691, abs=1e-3)
 
 
 def test_full_arm_controllers_on_the_full_protocol(robot) -> None:

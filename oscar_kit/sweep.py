@@ -38,7 +38,8 @@ import numpy as np
 from oscar_kit.errors import FileFormatError, InvalidArgument
 from oscar_kit.evolution import CHECKPOINT, EvolutionConfig, EvolutionRun, generations_to
 from oscar_kit.evolution.polish import CHECKPOINT as POLISH_CHECKPOINT
-from oscar_kit.evolution.run import POLISH_HISTORY
+from oscar_kit.evolution.reflex import CHECKPOINT as REFLEX_CHECKPOINT
+from oscar_kit.evolution.run import POLISH_HISTORY, REFLEX_HISTORY
 from oscar_kit.sane import SANEParams
 
 SWEEP_FORMAT = "oscar_kit.Sweep"
@@ -152,12 +153,17 @@ def _run_or_read(spec: RunSpec) -> dict[str, Any]:
     if report_path.is_file() and (out / "history.json").is_file():
         history = json.loads((out / "history.json").read_text())
         saved = json.loads(config_path.read_text())
-        same = spec.config.same_run(saved) and spec.config.same_polish(saved)
+        same = spec.config.same_run(saved) and spec.config.same_reflex(saved)
         if same and len(history) == spec.config.generations and _same_primary(spec):
             return _row(spec, history, json.loads(report_path.read_text()))
-    if config_path.is_file() and not spec.config.same_polish(json.loads(config_path.read_text())):
-        # Other polish settings: SANE's part resumes, the polish starts again from its champion.
-        for name in (POLISH_CHECKPOINT, POLISH_HISTORY):
+    saved_config = json.loads(config_path.read_text()) if config_path.is_file() else None
+    if saved_config is not None and not spec.config.same_reflex(saved_config):
+        # Other polish or reflex settings: SANE's part resumes; the reflex (and, if its settings
+        # changed, the polish) starts again from the network before it.
+        stale = [REFLEX_CHECKPOINT, REFLEX_HISTORY]
+        if not spec.config.same_polish(saved_config):
+            stale += [POLISH_CHECKPOINT, POLISH_HISTORY]
+        for name in stale:
             (out / name).unlink(missing_ok=True)
     command = spec.command or f"oscar-kit sweep (variant {spec.variant}, seed {spec.seed})"
     run = EvolutionRun(spec.config, out, progress=False, command=command)
@@ -211,23 +217,28 @@ def _same_primary(spec: RunSpec) -> bool:
 
 
 def polish_trials_used(config: EvolutionConfig) -> int:
-    """Trials a run's polish stage makes: its candidates' training trials and the selection
-    trials (the start network, then every ``polish_select_every`` generations and the last)."""
-    g = config.polish_generations
-    if not g:
-        return 0
-    points = 1 + -(-g // config.polish_select_every)
-    return g * config.polish_popsize * config.polish_trials + points * config.polish_select_trials
+    """Trials a run's polish and reflex stages make: their candidates' training trials and the
+    selection trials (the start network, then every ``polish_select_every`` generations and
+    the last)."""
+    used = 0
+    for g in (config.polish_generations, config.reflex_generations):
+        if g:
+            points = 1 + -(-g // config.polish_select_every)
+            used += g * config.polish_popsize * config.polish_trials
+            used += points * config.polish_select_trials
+    return used
 
 
 def _polish_wall(out: Path) -> float:
-    """The polish stage's wall time [s] (0 without one)."""
-    path = out / "polish_history.csv"
-    if not path.is_file():
-        return 0.0
-    with path.open() as fh:
-        rows = list(csv.DictReader(fh))
-    return float(rows[-1]["wall_time_s"]) if rows else 0.0
+    """The polish and reflex stages' wall time [s] (0 without them)."""
+    wall = 0.0
+    for name in (POLISH_HISTORY, REFLEX_HISTORY):
+        path = out / name
+        if path.is_file():
+            with path.open() as fh:
+                rows = list(csv.DictReader(fh))
+            wall += float(rows[-1]["wall_time_s"]) if rows else 0.0
+    return wall
 
 
 def _validation(spec: RunSpec) -> dict[str, float]:

@@ -3,11 +3,13 @@ paper*).
 
 Under the ``"proximity"`` reading a clear sensor reads 0. The weights from the sensors then
 act only where an obstacle is seen, and changing them leaves every move in free space as it
-was. So a reaching network can be given a reflex without touching its reaching. This script
-takes a network evolved under a proximity layout, frees all 96 sensor-to-hidden weights
+was. Under the paper's ``"distance"`` reading a clear sensor reads the range (10), so the
+same holds if each hidden unit's six sensor weights keep their sum: the search then moves
+them only across the all-clear reading. So a reaching network can be given a reflex without
+touching its reaching. This script takes a network, frees all 96 sensor-to-hidden weights
 (one gene per unit, ``shaped_polish.dense_copy``), optionally turns its sensors to another
-layout with the same reading (``camera_proximity``: the hand frame), and adapts only those
-weights by CMA-ES:
+layout with the same reading and range (``paper_camera``, ``camera_proximity``: the hand
+frame), and adapts only those weights by CMA-ES:
 
 * each generation scores 32 candidates on the same ``TRIALS`` training trials, with a share
   ``BLOCKED`` of them drawn where the box lies in the straight path of the hand;
@@ -58,8 +60,12 @@ def main(argv: list[str]) -> None:
     path, layout, seed, gens = argv[0], argv[1], int(argv[2]), int(argv[3])
     n_trials, share, penalty, out = int(argv[4]), float(argv[5]), float(argv[6]), Path(argv[7])
     start = dense_copy(ok.ControllerNetwork.load(path))
-    if start.layout.reading != "proximity" or get_layout(layout).reading != "proximity":
-        raise SystemExit("the network and LAYOUT must both read proximity")
+    new = get_layout(layout)
+    if (new.reading, new.range_cm) != (start.layout.reading, start.layout.range_cm):
+        raise SystemExit("LAYOUT must have the network's reading and range")
+    # The reading of clear sensors: each unit's sensor weights may move only across it, so
+    # the network in free space stays as it was (no constraint under "proximity": 0).
+    clear = np.full(6, 0.0 if new.reading == "proximity" else 1.0 / np.sqrt(6.0))
     meta = {**start.metadata, "sensors": get_layout(layout).to_dict()}
     net = ok.ControllerNetwork(
         start.labels, start.weights, start.stage, meta, start.input_scale, start.output_scale
@@ -69,7 +75,9 @@ def main(argv: list[str]) -> None:
 
     def weights_of(x: FloatArray) -> FloatArray:
         w = np.broadcast_to(net.weights, (len(x), *net.weights.shape)).copy()
-        w[:, :, SENSOR_GENES] = x.reshape(len(x), net.weights.shape[0], -1)
+        step = x.reshape(len(x), net.weights.shape[0], -1) - w[:, :, SENSOR_GENES]
+        step -= (step @ clear)[..., None] * clear
+        w[:, :, SENSOR_GENES] += step
         return w
 
     def matrices(w: FloatArray) -> tuple[FloatArray, FloatArray]:

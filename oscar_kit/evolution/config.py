@@ -45,6 +45,15 @@ POLISH_KNOBS = (
     "polish_select_trials",
     "polish_select_every",
 )
+#: The reflex stage's own settings (:mod:`oscar_kit.evolution.reflex`; it is sized by the
+#: polish's trial, population and selection settings).
+REFLEX_KNOBS = (
+    "reflex_generations",
+    "reflex_sensors",
+    "reflex_blocked",
+    "reflex_penalty",
+    "reflex_sigma",
+)
 _LEGACY_DEFAULTS: dict[str, Any] = {
     "joint_limits": "end",
     "input_scale": 1.0,
@@ -66,6 +75,11 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "polish_sigma": 0.3,
     "polish_select_trials": 500,
     "polish_select_every": 10,
+    "reflex_generations": 0,
+    "reflex_sensors": None,
+    "reflex_blocked": 0.5,
+    "reflex_penalty": 1.0,
+    "reflex_sigma": 0.5,
 }
 
 
@@ -74,6 +88,16 @@ def _check_integer(name: str, value: object, minimum: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         what = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
         raise InvalidArgument(f"{name} must be {what}, got {value!r}")
+
+
+def _check_number(name: str, value: object, bound: str) -> float:
+    """``value`` as a float, refused unless a finite number ``> 0`` or ``>= 0`` (``bound``)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InvalidArgument(f"{name} must be a number {bound}, got {value!r}")
+    ok = value > 0.0 if bound == "> 0" else value >= 0.0
+    if not (math.isfinite(value) and ok):
+        raise InvalidArgument(f"{name} must be a finite number {bound}, got {value!r}")
+    return float(value)
 
 
 @dataclass(frozen=True)
@@ -146,7 +170,19 @@ class EvolutionConfig:
         polish_select_trials: The fixed selection trials (training targets) the polish keeps
             its best network by.
         polish_select_every: Score the search's mean on the selection trials (and checkpoint)
-            every this many generations.
+            every this many generations (the reflex's too).
+        reflex_generations: After SANE (and the polish, if any), teach the primary to avoid
+            for this many CMA-ES generations on its sensor-to-hidden weights alone, with its
+            behaviour in free space held fixed (:mod:`oscar_kit.evolution.reflex`; *beyond the
+            paper*; 0: no reflex). It takes ``polish_trials`` trials and ``polish_popsize``
+            candidates per generation, and the polish's selection trials.
+        reflex_sensors: The sensor layout the reflex reads, and the network after it (a name
+            in :data:`~oscar_kit.world.layout.LAYOUTS` with the run's sensor count, range and
+            reading, e.g. ``"paper_camera"``, the hand frame); ``None``: the run's own.
+        reflex_blocked: The share of the reflex's trials drawn with the box in the straight
+            path of the hand.
+        reflex_penalty: Subtracted from a reflex trial's fitness when it ends in a collision.
+        reflex_sigma: The reflex's initial CMA-ES step size, in weight units.
     """
 
     stage: str = "primary"
@@ -180,6 +216,11 @@ class EvolutionConfig:
     polish_sigma: float = 0.3
     polish_select_trials: int = 500
     polish_select_every: int = 10
+    reflex_generations: int = 0
+    reflex_sensors: str | None = None
+    reflex_blocked: float = 0.5
+    reflex_penalty: float = 1.0
+    reflex_sigma: float = 0.5
 
     def __post_init__(self) -> None:
         if self.stage not in STAGES:
@@ -193,13 +234,28 @@ class EvolutionConfig:
         for name in (*positive, "polish_trials", "polish_select_trials", "polish_select_every"):
             _check_integer(name, getattr(self, name), 1)
         _check_integer("polish_generations", self.polish_generations, 0)
+        _check_integer("reflex_generations", self.reflex_generations, 0)
         _check_integer("polish_popsize", self.polish_popsize, 2)
-        sigma = self.polish_sigma
-        if isinstance(sigma, bool) or not isinstance(sigma, int | float):
-            raise InvalidArgument(f"polish_sigma must be a number > 0, got {sigma!r}")
-        if not (math.isfinite(sigma) and sigma > 0.0):
-            raise InvalidArgument(f"polish_sigma must be a finite number > 0, got {sigma!r}")
-        object.__setattr__(self, "polish_sigma", float(sigma))
+        for name in ("polish_sigma", "reflex_sigma"):
+            object.__setattr__(self, name, _check_number(name, getattr(self, name), "> 0"))
+        object.__setattr__(
+            self, "reflex_penalty", _check_number("reflex_penalty", self.reflex_penalty, ">= 0")
+        )
+        share = _check_number("reflex_blocked", self.reflex_blocked, ">= 0")
+        if share > 1.0:
+            raise InvalidArgument(f"reflex_blocked must be a share in [0, 1], got {share!r}")
+        object.__setattr__(self, "reflex_blocked", share)
+        if self.reflex_generations and self.stage != "primary":
+            raise InvalidArgument(
+                "the reflex teaches primary networks: reflex_generations must be 0 for the "
+                f"{self.stage} stage"
+            )
+        if self.reflex_sensors is not None:
+            if not isinstance(self.reflex_sensors, str):
+                raise InvalidArgument(
+                    f"reflex_sensors must be a layout name or None, got {self.reflex_sensors!r}"
+                )
+            self.reflex_layout  # noqa: B018 (validates the name)
         object.__setattr__(self, "input_scale", check_scale("input_scale", self.input_scale))
         object.__setattr__(self, "output_scale", check_scale("output_scale", self.output_scale))
         if not isinstance(self.common_trials, bool):
@@ -251,6 +307,26 @@ class EvolutionConfig:
         """The polish knobs and their values."""
         return {k: getattr(self, k) for k in POLISH_KNOBS}
 
+    def same_reflex(self, other: dict[str, Any]) -> bool:
+        """Whether a saved config has this one's reflex settings (and polish settings, which
+        size the reflex and give it its start network)."""
+        theirs = {**_LEGACY_DEFAULTS, **other}
+        mine = self.reflex_settings()
+        return self.same_polish(other) and all(theirs.get(k) == v for k, v in mine.items())
+
+    def reflex_settings(self) -> dict[str, Any]:
+        """The reflex knobs and their values, with the polish sizes it uses."""
+        sizes = ("polish_trials", "polish_popsize", "polish_select_trials", "polish_select_every")
+        return {k: getattr(self, k) for k in REFLEX_KNOBS + sizes}
+
+    @property
+    def reflex_layout(self) -> SensorLayout:
+        """The layout the reflex reads (:attr:`reflex_sensors` with the run's noise
+        settings; the run's :attr:`layout` if ``None``)."""
+        if self.reflex_sensors is None:
+            return self.layout
+        return self._noisy(get_layout(self.reflex_sensors))
+
     @property
     def step_limit_deg(self) -> float:
         """The evolving stage's step limit [deg]."""
@@ -260,7 +336,10 @@ class EvolutionConfig:
     def layout(self) -> SensorLayout:
         """The networks' sensor layout: :attr:`sensors` with the run's noise settings (seeded
         by the run's seed)."""
-        layout = get_layout(self.sensors)
+        return self._noisy(get_layout(self.sensors))
+
+    def _noisy(self, layout: SensorLayout) -> SensorLayout:
+        """``layout`` with the run's noise settings (seeded by the run's seed)."""
         if self.sensor_noise_cm or self.sensor_dropout:
             layout = layout.replace(
                 noise_cm=float(self.sensor_noise_cm),
@@ -292,7 +371,7 @@ class EvolutionConfig:
         # The polish runs after the SANE generations and checks its own checkpoint, so a
         # finished SANE run can be resumed with a polish added.
         ignored = ("generations", "checkpoint_every", "final_protocol", "workers", "ray_address")
-        for key in ignored + POLISH_KNOBS:
+        for key in ignored + POLISH_KNOBS + REFLEX_KNOBS:
             mine.pop(key, None)
             theirs.pop(key, None)
         return mine == theirs

@@ -109,6 +109,14 @@ class Polish:
         out_dir: Where the checkpoint is written (and read on resume).
     """
 
+    #: What the checkpoint and messages call this stage, and its progress bar.
+    name = "polish"
+    description = "polish (CMA-ES)"
+    #: The checkpoint's file name in the run folder.
+    checkpoint = CHECKPOINT
+    #: The random stream of CMA-ES's own seed.
+    stream = _STREAM_POLISH
+
     def __init__(
         self,
         config: EvolutionConfig,
@@ -117,41 +125,69 @@ class Polish:
         fitness: Callable[[Outcomes, int], FloatArray],
         out_dir: Path,
     ) -> None:
-        if config.polish_generations < 1:
-            raise InvalidArgument("polish needs polish_generations >= 1")
+        if self.generations_of(config) < 1:
+            raise InvalidArgument(f"{self.name} needs {self.name}_generations >= 1")
         self.config = config
         self.runner = runner
         self.start = start
         self.fitness = fitness
-        self.path = out_dir / CHECKPOINT
+        self.path = out_dir / self.checkpoint
         self._select = selection_trials(config, runner)
+        #: CMA-ES generations done by the last :meth:`run` call.
+        self.done = 0
 
-    def network(self, weights: FloatArray, metadata: dict[str, Any]) -> ControllerNetwork:
-        """The start network with other gene weights."""
+    # ------------------------------------------------------------------ what is searched
+    @staticmethod
+    def generations_of(config: EvolutionConfig) -> int:
+        """The stage's number of CMA-ES generations in ``config``."""
+        return config.polish_generations
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        """The stage's knobs (a checkpoint of other settings is refused)."""
+        return self.config.polish_settings()
+
+    @property
+    def sigma(self) -> float:
+        """CMA-ES's initial step size."""
+        return self.config.polish_sigma
+
+    def start_point(self) -> FloatArray:
+        """The search's start: the start network's gene weights, flat."""
+        return self.start.weights.ravel().copy()
+
+    def trials(self, generation: int) -> TrialSet:
+        """The common training trials of a CMA-ES generation."""
+        return polish_trials(self.config, self.runner, generation)
+
+    def network(self, point: FloatArray, metadata: dict[str, Any]) -> ControllerNetwork:
+        """The network at a search point (here: the start network with other gene weights)."""
         s = self.start
         return ControllerNetwork(
             s.labels,
-            np.asarray(weights, dtype=np.float64).reshape(s.weights.shape),
+            np.asarray(point, dtype=np.float64).reshape(s.weights.shape),
             s.stage,
             metadata,
             s.input_scale,
             s.output_scale,
         )
 
-    def _matrices(self, weights: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _matrices(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The scaled weight matrices of search points (rows)."""
         s = self.start
-        w = weights.reshape((-1, *s.weights.shape))
+        w = points.reshape((-1, *s.weights.shape))
         w_in, w_out = decode_neurons(np.broadcast_to(s.labels, w.shape), w, s.n_inputs)
         return w_in * s.input_scale, w_out * s.output_scale
 
-    def select_score(self, weights: FloatArray) -> SelectionScore:
-        """Weights (one network's genes, flat) on the selection trials."""
-        w_in, w_out = self._matrices(weights)
+    def select_score(self, point: FloatArray) -> SelectionScore:
+        """A search point (for the polish: one network's genes, flat) on the selection
+        trials."""
+        w_in, w_out = self._matrices(point)
         out = self.runner.run_matrices(w_in[0], w_out[0], self._select, self.start.stage)
         return _score(out, self.start.stage)
 
     def _evaluate(self, candidates: FloatArray, generation: int) -> FloatArray:
-        trials = polish_trials(self.config, self.runner, generation)
+        trials = self.trials(generation)
         n, p = len(trials), len(candidates)
         w_in, w_out = self._matrices(candidates)
         rows = np.repeat(np.arange(p), n)
@@ -178,18 +214,18 @@ class Polish:
                 state = pickle.load(fh)
         except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as exc:
             raise FileFormatError(
-                f"polish checkpoint {str(self.path)!r} is damaged: {exc}"
+                f"{self.name} checkpoint {str(self.path)!r} is damaged: {exc}"
             ) from exc
         if not isinstance(state, dict) or state.get("format") != _FORMAT:
-            raise FileFormatError(f"{str(self.path)!r} is not an oscar_kit polish checkpoint")
-        if state.get("settings") != self.config.polish_settings():
+            raise FileFormatError(f"{str(self.path)!r} is not an oscar_kit {self.name} checkpoint")
+        if state.get("settings") != self.settings:
             raise InvalidArgument(
-                f"the polish checkpoint in {str(self.path.parent)!r} has other polish settings "
-                f"({state.get('settings')}); remove it or use another --out"
+                f"the {self.name} checkpoint in {str(self.path.parent)!r} has other "
+                f"{self.name} settings ({state.get('settings')}); remove it or use another --out"
             )
-        if not np.array_equal(state["start"], self.start.weights.ravel()):
+        if not np.array_equal(state["start"], self.start_point()):
             raise InvalidArgument(
-                f"the polish checkpoint in {str(self.path.parent)!r} started from another "
+                f"the {self.name} checkpoint in {str(self.path.parent)!r} started from another "
                 "network; remove it or use another --out"
             )
         return state
@@ -199,35 +235,36 @@ class Polish:
         progress: bool = False,
         stop_after: int | None = None,
     ) -> tuple[FloatArray, list[dict[str, float]], int, bool]:
-        """Polish (continuing a checkpoint in the output folder if there is one).
+        """Search (continuing a checkpoint in the output folder if there is one).
 
-        Returns the kept weights (flat), the history (one row per selection point), the
-        polish generation they come from (0: the start network was kept) and whether the
-        polish is finished (``False`` when ``stop_after`` generations of this call ended it
-        early, as a killed run in tests).
+        Returns the kept search point (for the polish: the gene weights, flat), the history
+        (one row per selection point), the generation it comes from (0: the start network was
+        kept) and whether the search is finished (``False`` when ``stop_after`` generations of
+        this call ended it early, as a killed run in tests).
         """
         import cma
 
         cfg = self.config
+        generations = self.generations_of(cfg)
         if self.path.is_file():
             state = self._load()
             np.random.set_state(state["numpy_state"])  # noqa: NPY002 (cma draws from it)
         else:
-            x0 = self.start.weights.ravel().copy()
-            seed = int(np.random.default_rng([cfg.seed, _STREAM_POLISH]).integers(1, 2**31 - 1))
+            x0 = self.start_point()
+            seed = int(np.random.default_rng([cfg.seed, self.stream]).integers(1, 2**31 - 1))
             es = cma.CMAEvolutionStrategy(
-                x0, cfg.polish_sigma, {"seed": seed, "popsize": cfg.polish_popsize, "verbose": -9}
+                x0, self.sigma, {"seed": seed, "popsize": cfg.polish_popsize, "verbose": -9}
             )
             first = self.select_score(x0)
             state = {
-                "settings": cfg.polish_settings(),
+                "settings": self.settings,
                 "start": x0,
                 "es": es,
                 "generation": 0,
                 "best": x0.copy(),
                 "best_generation": 0,
                 "best_score": first,
-                "history": [_row(0, first, first, float(cfg.polish_sigma), 0.0)],
+                "history": [_row(0, first, first, float(self.sigma), 0.0)],
                 "elapsed_s": 0.0,
             }
         es = state["es"]
@@ -238,25 +275,25 @@ class Polish:
             from tqdm import tqdm
 
             bar = tqdm(
-                total=cfg.polish_generations,
+                total=generations,
                 initial=state["generation"],
-                desc="polish (CMA-ES)",
+                desc=self.description,
                 unit="gen",
                 file=sys.stderr,
             )
         started = time.perf_counter() - state["elapsed_s"]
-        done = 0
+        done = self.done = 0
         try:
-            while state["generation"] < cfg.polish_generations:
+            while state["generation"] < generations:
                 g = state["generation"]
                 candidates = np.asarray(es.ask(), dtype=np.float64)
                 fit = self._evaluate(candidates, g)
                 fit = np.where(np.isfinite(fit), fit, -np.inf)
                 es.tell(list(candidates), list(-fit))
                 state["generation"] = g + 1
-                done += 1
+                done = self.done = done + 1
                 if state["generation"] % cfg.polish_select_every == 0 or (
-                    state["generation"] == cfg.polish_generations
+                    state["generation"] == generations
                 ):
                     mean = np.asarray(es.mean, dtype=np.float64)
                     score = self.select_score(mean)
@@ -286,7 +323,7 @@ class Polish:
         finally:
             if bar is not None:
                 bar.close()
-        finished = state["generation"] >= cfg.polish_generations
+        finished = state["generation"] >= generations
         return state["best"], list(state["history"]), int(state["best_generation"]), finished
 
 

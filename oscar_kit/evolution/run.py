@@ -28,6 +28,8 @@ from oscar_kit.errors import (
 )
 from oscar_kit.evaluation import Report
 from oscar_kit.evolution.config import LOG_DISTANCE_EPS_CM, EvolutionConfig
+from oscar_kit.evolution.polish import Polish
+from oscar_kit.evolution.reflex import Reflex
 from oscar_kit.evolution.trials import (
     Outcomes,
     TrialRunner,
@@ -60,6 +62,7 @@ from oscar_kit.task import (
 FloatArray = npt.NDArray[np.float64]
 CHECKPOINT = "checkpoint.npz"
 POLISH_HISTORY = "polish_history.csv"
+REFLEX_HISTORY = "reflex_history.csv"
 HISTORY_COLUMNS = (
     "generation",
     "best_train_score",
@@ -138,6 +141,9 @@ RUN_FILES = (
     "sane_best.npz",
     POLISH_HISTORY,
     "polish_checkpoint.pkl",
+    "polished.npz",
+    REFLEX_HISTORY,
+    "reflex_checkpoint.pkl",
 )
 
 
@@ -173,6 +179,17 @@ class EvolutionRun:
             self.primary = ControllerNetwork.load(config.primary_path)
             if self.primary.stage != "primary":
                 raise InvalidArgument(f"{config.primary_path!r} is a {self.primary.stage} network")
+            theirs, mine = self.primary.layout.without_noise(), config.layout.without_noise()
+            if (theirs.sites, theirs.range_m, theirs.reading) != (
+                mine.sites,
+                mine.range_m,
+                mine.reading,
+            ):
+                raise InvalidArgument(
+                    f"the primary {config.primary_path!r} reads sensor layout {theirs.name!r}; "
+                    f"the secondary stage runs it under its own sensors {mine.name!r}: evolve "
+                    f"the secondary with sensors={theirs.name!r}"
+                )
         self.backend = make_run_backend(config, self.robot)
         #: The run after its last finished generation (what Ctrl-C checkpoints).
         self._progress: _Progress | None = None
@@ -306,6 +323,8 @@ class EvolutionRun:
         from oscar_kit.rollout.evaluate import evaluate_networks
 
         rules = self.runner.rules  # the primary's: the secondary runs at its own step limit
+        if net.stage == "primary":  # the reflex may have turned its sensors (reflex_sensors)
+            rules = rules.replace(sensors=net.layout)
         runner = self.runner
         where: dict[str, Any] = {}
         if self.config.scenes != "paper":  # the benchmark's held-out test scenes
@@ -317,33 +336,32 @@ class EvolutionRun:
             )
         return evaluate_networks(net, robot=self.robot, backend=self.backend, rules=rules, **where)
 
-    def _polish(
-        self, best: ControllerNetwork, progress: bool, stop_after: int | None
-    ) -> ControllerNetwork | None:
-        """The polish stage (:mod:`oscar_kit.evolution.polish`) on the SANE run's best
-        network; ``None`` if ``stop_after`` ended it early. SANE's own best is kept as
-        ``sane_best.npz``; the polish's history goes to ``polish_history.csv``."""
-        from oscar_kit.evolution.polish import Polish
-
-        best.save(self.out_dir / "sane_best.npz")
-        polish = Polish(self.config, self.runner, best, self.fitness, self.out_dir)
-        weights, rows, generation, finished = polish.run(progress, stop_after)
-        tmp = temporary_path(self.out_dir / POLISH_HISTORY)
+    def _search(
+        self, stage: type[Polish], best: ControllerNetwork, progress: bool, stop_after: int | None
+    ) -> tuple[ControllerNetwork | None, int]:
+        """A CMA-ES stage after SANE (:class:`~oscar_kit.evolution.polish.Polish` or
+        :class:`~oscar_kit.evolution.reflex.Reflex`) from ``best``; ``None`` if
+        ``stop_after`` ended it early, and the stage's generations done in this call. Its
+        history goes to ``<name>_history.csv``, its settings into the network's metadata."""
+        search = stage(self.config, self.runner, best, self.fitness, self.out_dir)
+        point, rows, generation, finished = search.run(progress, stop_after)
+        history = self.out_dir / f"{search.name}_history.csv"
+        tmp = temporary_path(history)
         with tmp.open("w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
             writer.writeheader()
             writer.writerows(rows)
-        os.replace(tmp, self.out_dir / POLISH_HISTORY)
+        os.replace(tmp, history)
         if not finished:
-            return None
-        meta = dict(best.metadata)
-        meta["polish"] = {
-            **self.config.polish_settings(),
+            return None, search.done
+        meta = dict(search.start.metadata)
+        meta[search.name] = {
+            **search.settings,
             "kept_generation": generation,
             "sane_generation": best.metadata.get("generation"),
             "selection": {k: v for k, v in rows[-1].items() if k.startswith("best_")},
         }
-        return polish.network(weights, meta)
+        return search.network(point, meta), search.done
 
     def _metadata(self, generation: int, test: dict[str, float]) -> dict[str, Any]:
         from oscar_kit import __version__
@@ -662,13 +680,22 @@ class EvolutionRun:
             bar.close()
         if best is None:
             raise InvalidArgument("the run has no generations to report")
-        if cfg.polish_generations:
-            # stop_after counts the generations of this call: SANE's first, then the polish's.
-            left = None if stop_after is None else stop_after - tally["done"]
-            polished = None if left == 0 else self._polish(best, bar is not None, left)
-            if polished is None:
+        # stop_after counts the generations of this call: SANE's first, then the polish's,
+        # then the reflex's. SANE's own best is kept as sane_best.npz, the polished one as
+        # polished.npz when a reflex follows.
+        left = None if stop_after is None else stop_after - tally["done"]
+        stages = ((Polish, cfg.polish_generations), (Reflex, cfg.reflex_generations))
+        for stage, generations in stages:
+            if not generations:
+                continue
+            best.save(self.out_dir / ("sane_best.npz" if stage is Polish else "polished.npz"))
+            found = None
+            if left != 0:
+                found, done = self._search(stage, best, bar is not None, left)
+                left = None if left is None else left - done
+            if found is None:
                 return RunResult(self.out_dir, history, best, best_generation, None, state)
-            best = polished
+            best = found
         best.save(self.out_dir / "best.npz")
         report = None
         if cfg.final_protocol:

@@ -1,0 +1,192 @@
+"""Teaching an evolved network to avoid: CMA-ES on its sensor weights alone (*beyond the paper*).
+
+SANE and the polish teach the networks to reach, not to avoid: they collide about as often as
+the blind DLS baseline (``docs/recipes.md``, "Why the networks collide"). Collisions are rare
+in the training trials (the box lies in the straight path in about one trial in eight), so a
+search over all the weights trades them against reaching and keeps the reaching. The reflex
+stage searches only the weights from the sensors to the hidden units, so that free space is
+left alone:
+
+* every hidden unit's sensor weights may move only across the all-clear reading. Under the
+  paper's ``"distance"`` reading a clear sensor reads the range (10 cm), so each unit keeps the
+  sum of its sensor weights; under ``"proximity"`` a clear sensor reads 0 and every sensor
+  weight is free. Wherever no sensor sees anything, the network acts exactly as before;
+* the network is first rewritten with one gene per unit (every sensor-to-hidden weight
+  exists; :meth:`~oscar_kit.network.ControllerNetwork.from_matrices`), its connections and
+  output weights as they were;
+* ``reflex_sensors`` may turn the sensors to another layout of the same count, range and
+  reading, e.g. ``"paper_camera"``: the hand frame, whose sensors turn with the hand. The
+  network then records that layout and is replayed under it;
+* each CMA-ES generation scores its candidates on ``polish_trials`` common training trials,
+  drawn afresh, a share ``reflex_blocked`` of them with the box in the straight path of the
+  hand (:func:`~oscar_kit.evolution.trials.box_in_the_way`); the fitness is the run's own
+  less ``reflex_penalty`` per collision;
+* every ``polish_select_every`` generations the search's mean is scored on the polish's
+  selection trials (training targets, natural draws), and the best network is kept: most
+  trials within 10 cm without a collision (the start network is a candidate too).
+
+The stage shares the polish's CMA-ES loop, checkpoints and resume (:mod:`.polish`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from oscar_kit.errors import InvalidArgument
+from oscar_kit.evolution.config import EvolutionConfig
+from oscar_kit.evolution.polish import Polish
+from oscar_kit.evolution.trials import Outcomes, TrialRunner, TrialSet, sample_trials
+from oscar_kit.network import ControllerNetwork
+from oscar_kit.targets import paper_targets
+from oscar_kit.task import OUTCOMES
+from oscar_kit.world.layout import SensorLayout
+
+FloatArray = npt.NDArray[np.float64]
+#: Random streams of the reflex: its training trials and CMA-ES's seed.
+_STREAM_REFLEX = 8
+CHECKPOINT = "reflex_checkpoint.pkl"
+_COLLISION = OUTCOMES.index("collision")
+#: The network's inputs before its sensors: the target offset's three components.
+_N_OFFSET = 3
+
+
+def reflex_layout(config: EvolutionConfig, start: ControllerNetwork) -> SensorLayout:
+    """The layout the reflex reads: ``config.reflex_sensors`` (with the run's noise
+    settings), or the start network's own.
+
+    Raises:
+        InvalidArgument: The layout has another number of sensors, range or reading than the
+            network's (the network's free-space behaviour would change).
+    """
+    mine = start.layout
+    if config.reflex_sensors is None:
+        return mine
+    layout = config.reflex_layout
+    if (layout.n_inputs, layout.range_cm, layout.reading) != (
+        mine.n_inputs,
+        mine.range_cm,
+        mine.reading,
+    ):
+        raise InvalidArgument(
+            f"reflex_sensors {layout.name!r} ({layout.n_inputs} inputs, {layout.range_cm} cm, "
+            f"{layout.reading!r}) must have the network's sensor count, range and reading "
+            f"({mine.name!r}: {mine.n_inputs} inputs, {mine.range_cm} cm, {mine.reading!r})"
+        )
+    return layout
+
+
+class Reflex(Polish):
+    """The reflex search of one primary network (see the module docstring).
+
+    Args:
+        config: The run's settings (``reflex_*`` fields; ``polish_trials``,
+            ``polish_popsize``, ``polish_select_trials`` and ``polish_select_every`` size it).
+        runner: The run's trial runner (its back-end runs the candidates; another layout
+            gets its own runner on the same back-end).
+        start: The network to teach (after the polish if the run has one).
+        fitness: The run's per-network fitness (the penalty is added to it).
+        out_dir: Where the checkpoint is written (and read on resume).
+    """
+
+    name = "reflex"
+    description = "reflex (CMA-ES)"
+    checkpoint = CHECKPOINT
+    stream = _STREAM_REFLEX
+
+    def __init__(
+        self,
+        config: EvolutionConfig,
+        runner: TrialRunner,
+        start: ControllerNetwork,
+        fitness: Callable[[Outcomes, int], FloatArray],
+        out_dir: Path,
+    ) -> None:
+        if start.stage != "primary":
+            raise InvalidArgument(f"the reflex teaches primary networks, not a {start.stage}")
+        layout = reflex_layout(config, start)
+        if layout != runner.rules.sensors:
+            runner = TrialRunner(
+                runner.robot,
+                runner.rules.replace(sensors=layout),
+                runner.primary,
+                runner.backend,
+                config.scenes,
+            )
+        w_in, w_out = start.w_in / start.input_scale, start.w_out / start.output_scale
+        meta = {**start.metadata, "sensors": layout.to_dict()}
+        dense = ControllerNetwork.from_matrices(w_in, w_out, start.stage, meta)
+        dense = ControllerNetwork(
+            dense.labels, dense.weights, start.stage, meta, start.input_scale, start.output_scale
+        )
+        self._w_in, self._w_out = w_in, w_out
+        n_sensors = layout.n_inputs - _N_OFFSET
+        #: The unit all-clear reading (None under "proximity": 0 when clear).
+        self._clear = (
+            None if layout.reading == "proximity" else np.full(n_sensors, 1.0 / np.sqrt(n_sensors))
+        )
+        self._fitness = fitness
+        super().__init__(config, runner, dense, self._penalised, out_dir)
+
+    @staticmethod
+    def generations_of(config: EvolutionConfig) -> int:
+        return config.reflex_generations
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        return self.config.reflex_settings()
+
+    @property
+    def sigma(self) -> float:
+        return self.config.reflex_sigma
+
+    def start_point(self) -> FloatArray:
+        """The start network's sensor-to-hidden weights (16 x sensors), flat."""
+        return self._w_in[:, _N_OFFSET:].ravel().copy()
+
+    def sensor_weights(self, points: FloatArray) -> FloatArray:
+        """The sensor weights of search points (rows): the start's, moved by the points'
+        step across the all-clear reading only. Shape (points, 16, sensors)."""
+        start = self._w_in[:, _N_OFFSET:]
+        step = np.asarray(points, dtype=np.float64).reshape(-1, *start.shape) - start
+        if self._clear is not None:
+            step = step - (step @ self._clear)[..., None] * self._clear
+        return start + step
+
+    def _matrices(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
+        sensors = self.sensor_weights(points)
+        w_in = np.repeat(self._w_in[None], len(sensors), axis=0)
+        w_in[:, :, _N_OFFSET:] = sensors
+        w_out = np.broadcast_to(self._w_out, (len(sensors), *self._w_out.shape))
+        return w_in * self.start.input_scale, w_out * self.start.output_scale
+
+    def network(self, point: FloatArray, metadata: dict[str, Any]) -> ControllerNetwork:
+        w_in = self._w_in.copy()
+        w_in[:, _N_OFFSET:] = self.sensor_weights(point)[0]
+        s = self.start
+        dense = ControllerNetwork.from_matrices(w_in, self._w_out, s.stage, metadata)
+        return ControllerNetwork(
+            dense.labels, dense.weights, s.stage, metadata, s.input_scale, s.output_scale
+        )
+
+    def trials(self, generation: int) -> TrialSet:
+        """``polish_trials`` training trials from ``(seed, 8, generation, j)``, the first
+        ``reflex_blocked`` share of them with the box in the way."""
+        cfg = self.config
+        n = cfg.polish_trials
+        rngs = [np.random.default_rng([cfg.seed, _STREAM_REFLEX, generation, j]) for j in range(n)]
+        n_blocked = round(cfg.reflex_blocked * n)
+        blocked = [j < n_blocked for j in range(n)]
+        return sample_trials(self.runner.robot, paper_targets().train, rngs, self.runner, blocked)
+
+    def _penalised(self, outcomes: Outcomes, per_network: int) -> FloatArray:
+        fit = self._fitness(outcomes, per_network)
+        collided = (outcomes.outcome == _COLLISION).reshape(-1, per_network)
+        return fit - self.config.reflex_penalty * collided.mean(axis=1)
+
+
+__all__ = ["CHECKPOINT", "Reflex", "reflex_layout"]

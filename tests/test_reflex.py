@@ -1,0 +1,175 @@
+"""The reflex stage: free space left alone, exact resume, the kept network, clear errors."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+from oscar_kit.errors import InvalidArgument, OscarError
+from oscar_kit.evolution import EvolutionConfig, EvolutionRun
+from oscar_kit.evolution.reflex import Reflex
+from oscar_kit.network import ControllerNetwork, forward
+from oscar_kit.sane import SANEParams
+from oscar_kit.world.layout import get_layout
+
+
+def _config(**changes: object) -> EvolutionConfig:
+    base: dict[str, object] = {
+        "generations": 2,
+        "seed": 5,
+        "params": SANEParams(n_neurons=80, n_blueprints=10),
+        "output_scale": 0.1,
+        "common_trials": True,
+        "trials_per_network": 2,
+        "fitness": "log_distance",
+        "polish_generations": 4,
+        "polish_trials": 10,
+        "polish_popsize": 6,
+        "polish_select_trials": 40,
+        "polish_select_every": 4,
+        "reflex_generations": 8,
+        "reflex_sensors": "paper_camera",
+        "final_protocol": False,
+    }
+    base.update(changes)
+    return EvolutionConfig(**base)  # type: ignore[arg-type]
+
+
+def _network(seed: int, sensors: str = "paper") -> ControllerNetwork:
+    rng = np.random.default_rng(seed)
+    n_inputs = get_layout(sensors).n_inputs
+    return ControllerNetwork.from_matrices(
+        rng.normal(size=(16, n_inputs)),
+        rng.normal(size=(7, 16)),
+        "primary",
+        {"sensors": get_layout(sensors).to_dict()},
+    )
+
+
+def _inputs(rng: np.random.Generator, clear: float, n: int = 50) -> np.ndarray:
+    """Observations with random offsets [cm] and every sensor reading ``clear``."""
+    offsets = rng.uniform(-10.0, 10.0, size=(n, 3))
+    return np.concatenate([offsets, np.full((n, 6), clear)], axis=1)
+
+
+@pytest.mark.parametrize(("sensors", "clear"), [("paper", 10.0), ("paper_proximity", 0.0)])
+def test_free_space_is_left_alone(robot, tmp_path, sensors, clear):
+    """Wherever no sensor sees anything, every reflex candidate computes what the start
+    network computes; where one does, it may differ."""
+    start = _network(1, sensors)
+    cfg = _config(sensors=sensors, reflex_sensors=None)
+    run = EvolutionRun(cfg, tmp_path, robot=robot, progress=False)
+    reflex = Reflex(cfg, run.runner, start, run.fitness, tmp_path)
+    rng = np.random.default_rng(2)
+    points = reflex.start_point() + rng.normal(size=(5, reflex.start_point().size))
+    w_in, w_out = reflex._matrices(points)
+    free = _inputs(rng, clear)
+    seen = free.copy()
+    seen[:, 4] = 3.0 if sensors == "paper" else 7.0  # the front sensor 3 cm from a box
+    for i in range(len(points)):
+        np.testing.assert_allclose(
+            forward(w_in[i], w_out[i], free), forward(start.w_in, start.w_out, free), atol=1e-12
+        )
+        assert not np.allclose(
+            forward(w_in[i], w_out[i], seen), forward(start.w_in, start.w_out, seen)
+        )
+    # Under the paper's reading each unit's sensor weights keep their sum; under proximity
+    # nothing constrains them, and the offset and output weights never change.
+    sensor = reflex.sensor_weights(points)
+    sums = sensor.sum(axis=2)
+    if sensors == "paper":
+        np.testing.assert_allclose(sums, np.broadcast_to(start.w_in[:, 3:].sum(axis=1), sums.shape))
+    else:
+        assert not np.allclose(sums, start.w_in[:, 3:].sum(axis=1))
+    np.testing.assert_array_equal(w_in[:, :, :3], np.broadcast_to(start.w_in[:, :3], (5, 16, 3)))
+    np.testing.assert_array_equal(w_out, np.broadcast_to(start.w_out, w_out.shape))
+
+
+def test_reflex_trials_put_the_box_in_the_way(robot, tmp_path):
+    from oscar_kit.evolution.trials import box_in_the_way
+
+    cfg = _config(reflex_blocked=0.5)
+    run = EvolutionRun(cfg, tmp_path, robot=robot, progress=False)
+    reflex = Reflex(cfg, run.runner, _network(3), run.fitness, tmp_path)
+    trials = reflex.trials(0)
+    assert len(trials) == cfg.polish_trials
+    way = [
+        box_in_the_way(robot, reflex.runner.task(int(k), 5.0), q, t)
+        for k, q, t in zip(trials.placement, trials.start_q, trials.target, strict=True)
+    ]
+    assert all(way[:5])
+    np.testing.assert_array_equal(trials.start_q, reflex.trials(0).start_q)  # seeded
+
+
+def test_reflex_resumes_bit_for_bit_and_turns_the_sensors(robot, tmp_path):
+    whole = EvolutionRun(_config(), tmp_path / "whole", robot=robot, progress=False).run()
+    killed = EvolutionRun(_config(), tmp_path / "killed", robot=robot, progress=False)
+    # 2 SANE generations, the 4 of the polish, then 5 of the reflex's 8 (checkpointed at 4).
+    assert killed.run(stop_after=11).final_report is None
+    assert not (tmp_path / "killed" / "best.npz").exists()
+    with (tmp_path / "killed" / "reflex_checkpoint.pkl").open("rb") as fh:
+        assert pickle.load(fh)["generation"] == 4
+    again = EvolutionRun(_config(), tmp_path / "killed", robot=robot, progress=False)
+    resumed = again.run(resume=True)
+    np.testing.assert_array_equal(resumed.best.weights, whole.best.weights)
+    assert resumed.best.metadata["reflex"] == whole.best.metadata["reflex"]
+    best = whole.best
+    assert best.layout.name == "paper_camera" and best.rules.sensors.name == "paper_camera"
+    polished = ControllerNetwork.load(tmp_path / "whole" / "polished.npz")
+    assert polished.layout.name == "paper" and "polish" in polished.metadata
+    # Only the sensor weights moved; the kept network is never worse than the start.
+    np.testing.assert_allclose(best.w_in[:, :3], polished.w_in[:, :3], atol=1e-12)
+    np.testing.assert_allclose(best.w_out, polished.w_out, atol=1e-12)
+    meta = best.metadata["reflex"]
+    assert meta["reflex_generations"] == 8 and meta["reflex_sensors"] == "paper_camera"
+    run = EvolutionRun(_config(), tmp_path / "other", robot=robot, progress=False)
+    reflex = Reflex(_config(), run.runner, polished, run.fitness, tmp_path / "other")
+    kept = reflex.select_score(best.w_in[:, 3:].ravel())
+    assert not reflex.select_score(reflex.start_point()).better_than(kept)
+    assert kept.pct_within == pytest.approx(meta["selection"]["best_select_pct_within"])
+
+
+def test_final_protocol_replays_the_turned_sensors(robot, tmp_path):
+    import oscar_kit as ok
+
+    cfg = _config(final_protocol=True, reflex_generations=2, polish_select_every=2)
+    result = EvolutionRun(cfg, tmp_path, robot=robot, progress=False).run()
+    report = ok.evaluate(result.best, mode="hand", seed=0, robot=robot)
+    assert result.final_report is not None
+    assert result.final_report.pct_within_10cm == pytest.approx(report.pct_within_10cm)
+    assert result.final_report.pct_collision == pytest.approx(report.pct_collision)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"reflex_sensors": "arm"}, "must have the network's sensor count"),
+        ({"reflex_sensors": "camera_proximity"}, "must have the network's sensor count"),
+        ({"reflex_sensors": "nope"}, "valid sensor layouts are: 'paper'"),
+        ({"reflex_blocked": 1.5}, r"reflex_blocked must be a share in \[0, 1\]"),
+        ({"reflex_penalty": -1.0}, "reflex_penalty must be a finite number >= 0"),
+        ({"reflex_sigma": 0.0}, "reflex_sigma must be a finite number > 0"),
+        ({"reflex_generations": -1}, "reflex_generations must be an integer >= 0"),
+    ],
+)
+def test_bad_reflex_settings_are_refused(robot, tmp_path, changes, message):
+    with pytest.raises(OscarError, match=message):
+        cfg = _config(**changes)
+        run = EvolutionRun(cfg, tmp_path, robot=robot, progress=False)
+        Reflex(cfg, run.runner, _network(4), run.fitness, tmp_path)
+
+
+def test_secondary_refuses_reflex_and_a_primary_of_other_sensors(robot, tmp_path):
+    path = tmp_path / "primary.npz"
+    _network(6, "paper_camera").save(path)
+    with pytest.raises(InvalidArgument, match="reflex teaches primary networks"):
+        _config(stage="secondary", primary_path=str(path))
+    cfg = _config(stage="secondary", primary_path=str(path), reflex_generations=0)
+    with pytest.raises(InvalidArgument, match="evolve the secondary with sensors='paper_camera'"):
+        EvolutionRun(cfg, tmp_path / "run", robot=robot, progress=False)
+    ok = _config(
+        stage="secondary", primary_path=str(path), reflex_generations=0, sensors="paper_camera"
+    )
+    EvolutionRun(ok, tmp_path / "run", robot=robot, progress=False).close()

@@ -27,10 +27,12 @@ def check_protocol_corpus(
     mode: str,
     joint_limits: str,
     equal: Equal,
+    sensors: str | None = None,
 ) -> None:
     """``equal(candidate's result, reference's)`` on the protocol corpus (seeds 0 and 1, 587
     trials each) with moving networks, on SANE's initial networks (which stop often) and on
-    the shipped networks of ``mode``; the corpus must end trials in every way. Every trial
+    the shipped networks of ``mode``, all reading their own sensors or the layout ``sensors``
+    (of the paper's 9 inputs); the corpus must end trials in every way. Every trial
     ``equal`` excuses must hold a near-tie in the reference's rollout."""
 
     def compare(w_in: np.ndarray, w_out: np.ndarray, trials: TrialBatch, rules: ReachRules) -> None:
@@ -41,6 +43,8 @@ def check_protocol_corpus(
             assert decided_by_a_tie(robot, *one, trials, int(i), rules), f"trial {i}"
 
     primary = ReachRules.primary(mode).replace(joint_limits=joint_limits)  # type: ignore[arg-type]
+    layout = {} if sensors is None else {"sensors": sensors}
+    primary = primary.replace(**layout)
     for seed in (0, 1):
         trials = protocol_batch(robot, seed=seed)
         assert len(trials) == 587
@@ -55,9 +59,8 @@ def check_protocol_corpus(
     compare(w_in, w_out, trials, primary)
     for stage in ("primary", "secondary"):
         net = ok.load_pretrained(stage, mode=mode)
-        compare(
-            net.w_in, net.w_out, trials, net.rules.replace(mode=mode, joint_limits=joint_limits)
-        )
+        rules = net.rules.replace(mode=mode, joint_limits=joint_limits, **layout)
+        compare(net.w_in, net.w_out, trials, rules)
 
 
 def equal_to_rounding(a: BatchResult, b: BatchResult) -> np.ndarray:

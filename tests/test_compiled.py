@@ -10,8 +10,10 @@ import pytest
 import oscar_kit as ok
 from baselines import DLSController
 from oscar_kit.bench.workloads import moving_networks, protocol_batch
+from oscar_kit.controller import decode_actions
 from oscar_kit.errors import DependencyNotInstalled
 from oscar_kit.evaluation import protocol_trials
+from oscar_kit.reach.rules import ReachRules
 from oscar_kit.rollout import BatchedBackend, BatchResult
 from oscar_kit.world import World
 from oscar_kit.world.compiled import HAVE_NUMBA, ArmKernel, row_norms
@@ -49,6 +51,67 @@ def test_fused_loop_equals_the_step_loop_to_rounding(
 ) -> None:
     numpy_path, _ = backends
     check_protocol_corpus(robot, numpy_path, fused, "hand", joint_limits, _equal_to_rounding)
+
+
+@pytest.mark.parametrize(
+    ("sensors", "joint_limits"),
+    [("paper_camera", "saturate"), ("paper_camera", "end"), ("camera_proximity", "saturate")],
+)
+def test_fused_loop_reads_the_hand_frame_sensors(
+    robot, backends, fused, sensors: str, joint_limits: str
+) -> None:
+    """The paper's six sensors along the hand's axes (they turn with it) run on the fused loop,
+    equal to the numpy step loop to rounding; noisy ones stay on the numpy path."""
+    numpy_path, compiled = backends
+    rules = ReachRules(mode="hand", sensors=sensors)
+    assert fused.per_trial_cost(rules) and not compiled.per_trial_cost(rules)
+    assert not fused.per_trial_cost(rules.replace(sensors=rules.sensors.replace(noise_cm=0.5)))
+    check_protocol_corpus(
+        robot, numpy_path, fused, "hand", joint_limits, _equal_to_rounding, sensors
+    )
+    # The corpus's sensors see the boxes and the floor, or the equality would prove little.
+    floor, boxes = _sightings(numpy_path, protocol_batch(robot, seed=0), rules)
+    assert floor > 100 and boxes > 100
+
+
+def _sightings(backend: BatchedBackend, trials, rules: ReachRules) -> tuple[int, int]:
+    """Readings below the range on the floor and on boxes along the step loop's trials of the
+    corpus's first moving networks (a reading is the floor's where it is the distance to the
+    floor plane along its ray)."""
+    from oscar_kit.network import forward
+    from oscar_kit.reach.engine import Lockstep
+
+    w_in, w_out = moving_networks(np.random.default_rng(3), len(trials))
+    run = Lockstep(backend.world, rules, trials.start_q, trials.target, trials.placement)
+    dirs = np.array(rules.sensors.sites[0].directions)
+    radius = backend.world.sensors.hand_radius_m
+    floor = boxes = 0
+    while run.running:
+        seen = run.inputs()
+        dist = seen.sensors_cm
+        if rules.sensors.reading == "proximity":
+            dist = rules.sensors.range_cm - seen.sensors_cm
+        ray = np.einsum("nij,sj->nsi", seen.camera_rotation, dirs)  # (n, 6, 3) world
+        oz = seen.hand[:, None, 2] + radius * ray[..., 2]
+        down = ray[..., 2] < 0
+        to_floor = np.where(down, oz / -np.where(down, ray[..., 2], -1.0), np.inf) * 100.0
+        near = dist < rules.sensors.range_cm
+        on_floor = near & np.isclose(dist, to_floor, rtol=0, atol=1e-9)
+        floor += int(on_floor.sum())
+        boxes += int((near & ~on_floor).sum())
+        out = forward(w_in[seen.trial], w_out[seen.trial], seen.vector)
+        run.step(*decode_actions(out, rules.step_limit_rad))
+    return floor, boxes
+
+
+@pytest.mark.parametrize("sensors", ["paper_camera", "camera_proximity"])
+def test_compiled_hand_frame_batches_equal_numpy(robot, backends, sensors: str) -> None:
+    """The lock-step loop with the compiled move and hand-frame sensors is numpy's bit for bit."""
+    numpy_path, compiled = backends
+    trials = protocol_batch(robot, seed=0)
+    w_in, w_out = moving_networks(np.random.default_rng(3), len(trials))
+    rules = ReachRules(mode="hand", sensors=sensors)
+    _identical(compiled.run(w_in, w_out, trials, rules), numpy_path.run(w_in, w_out, trials, rules))
 
 
 def test_fused_loop_stops_on_non_finite_outputs(robot, fused) -> None:

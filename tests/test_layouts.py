@@ -309,3 +309,49 @@ def test_proximity_on_every_back_end(robot, mode) -> None:
     # The reading matters: the same networks under the distance reading move otherwise.
     other = BatchedBackend(robot).run(w_in, w_out, trials, ReachRules(mode=mode))
     assert not np.array_equal(other.final_q, serial.final_q)
+
+
+def test_the_hand_kernel_reads_the_paper_sensors_in_either_frame(robot) -> None:
+    """``paper_camera`` and ``camera_proximity`` on the compiled hand move: what the trials see
+    is numpy's bit for bit, step by step; noisy layouts and other sensors stay on numpy."""
+    from oscar_kit.bench.workloads import protocol_batch
+    from oscar_kit.reach.engine import Lockstep
+    from oscar_kit.world.compiled import HAVE_NUMBA, HandKernel
+
+    frames = {name: layout.paper_sensor_frame for name, layout in LAYOUTS.items()}
+    assert frames == {
+        "paper": "world",
+        "arm": None,
+        "paper_20cm": None,
+        "paper_camera": "body",
+        "paper_proximity": "world",
+        "camera_proximity": "body",
+    }
+    assert get_layout("paper_camera").replace(name="copy").paper_sensor_frame == "body"
+    assert get_layout("paper_camera").replace(dropout=0.1).paper_sensor_frame is None
+    if not HAVE_NUMBA:
+        pytest.skip("numba is not installed")
+    trials = protocol_batch(robot, seed=1).take(np.arange(0, 587, 2))
+    slow, fast = World(robot, ok.paper_scenes(), kernel="numpy"), World(robot, ok.paper_scenes())
+    for name in ("paper_camera", "camera_proximity"):
+        rules = ReachRules(sensors=name)
+        a = Lockstep(slow, rules, trials.start_q, trials.target, trials.placement)
+        b = Lockstep(fast, rules, trials.start_q, trials.target, trials.placement)
+        assert a.kernel is None and isinstance(b.kernel, HandKernel)
+        noisy = rules.replace(sensors=rules.sensors.replace(noise_cm=0.5))
+        assert Lockstep(fast, noisy, trials.start_q, trials.target, trials.placement).kernel is None
+        rng = np.random.default_rng(7)
+        seen_close = 0
+        while a.running:
+            sa, sb = a.inputs(), b.inputs()
+            np.testing.assert_array_equal(sb.trial, sa.trial)
+            np.testing.assert_array_equal(sb.sensors_cm, sa.sensors_cm)
+            np.testing.assert_array_equal(sb.offset_cm, sa.offset_cm)
+            clear = 10.0 if rules.sensors.reading == "distance" else 0.0
+            seen_close += int((sa.sensors_cm != clear).sum())
+            dq = rng.uniform(-1, 1, size=(len(sa), 3)) * np.radians(5.0)
+            a.step(np.zeros(len(sa), dtype=bool), dq)
+            b.step(np.zeros(len(sa), dtype=bool), dq)
+        np.testing.assert_array_equal(b.result().final_q, a.result().final_q)
+        np.testing.assert_array_equal(b.result().outcome, a.result().outcome)
+        assert seen_close > 200  # the rays met boxes and the floor, not only free space

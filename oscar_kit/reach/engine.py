@@ -199,13 +199,24 @@ class Lockstep:
             trial_noise_keys(self.layout, q0, target, sc) if self.layout.noisy else []
         )
         #: The compiled move where it applies, else ``None``: numpy. Hand mode: with the
-        #: paper's noise-free sensors in either reading (which it reads too); full arm: with
-        #: any sensors (the paper's noise-free ones read by the kernel). Other layouts are read
-        #: by the world's compiled ``layout_reader`` where it applies, in either mode; noise
-        #: added by numpy.
+        #: paper's noise-free six hand sensors in either reading, along world axes or the
+        #: hand's frame (which it reads too, :meth:`HandKernel.reads`); full arm: with any
+        #: sensors (the paper's noise-free world-axis ones read by the kernel). Other layouts
+        #: are read by the world's compiled ``layout_reader`` where it applies, in either
+        #: mode; noise added by numpy.
         self.kernel: HandKernel | ArmKernel | None = None
-        if self.layout.paper_geometry or self._full_arm:
+        if self._full_arm:
             self.kernel = world.kernel(rules.mode)
+        elif self.layout.paper_sensor_frame is not None:
+            hand_kernel = world.kernel(rules.mode)
+            if isinstance(hand_kernel, HandKernel) and hand_kernel.reads(self.layout):
+                self.kernel = hand_kernel
+        #: Whether the kernel reads the sensors: the hand kernel always, the full-arm one the
+        #: paper's world-axis sensors (in the hand's frame if ``_body_frame``: hand mode).
+        self._kernel_reads = self.kernel is not None and (
+            self.layout.paper_geometry or not self._full_arm
+        )
+        self._body_frame = self.layout.paper_sensor_frame == "body"
         self._hand, self._camera, self._poses = self._poses_of(self._q)
         self.start_hand = self._hand.copy()
         self._pairs = self._pairs_of(self._q, self._poses)
@@ -266,8 +277,10 @@ class Lockstep:
         if camera is None:  # body_poses(camera=True) always has it
             raise InvalidArgument("camera rotations are needed for the target offset")
         target = self.target[idx]
-        if self.kernel is not None and self.layout.paper_geometry:
-            offset_cm, distance_cm = self.kernel.observe(hand, camera, target, self.scene[idx])
+        if self.kernel is not None and self._kernel_reads:
+            offset_cm, distance_cm = self.kernel.observe(
+                hand, camera, target, self.scene[idx], self._body_frame
+            )
             sensors_cm = self.layout.encode(distance_cm)
         else:
             offset_cm = capped_offsets_cm(camera_offsets_m(target - hand, camera))
@@ -507,6 +520,7 @@ class Lockstep:
             self.rules.max_moves,
             self.rules.saturate,
             self.layout.reading == "proximity",
+            self._body_frame,
         )
         bad = np.flatnonzero(status == RUN_NONFINITE)
         if len(bad):  # the first to fail in the step loop: fewest moves, then lowest trial

@@ -141,10 +141,14 @@ class BatchedBackend(RolloutBackend):
     def per_trial_cost(self, rules: ReachRules) -> bool:
         """Whether a batch's cost under ``rules`` grows with its trials (the fused compiled
         loop, trial by trial) rather than staying nearly flat (the numpy lock-step loop,
-        whose cost is mostly per move of the whole batch): splitting a batch pays only then."""
-        if not self.fused or not rules.sensors.paper_geometry:
+        whose cost is mostly per move of the whole batch): splitting a batch pays only then.
+        The fused loop runs the paper's six noise-free hand sensors, along world axes or the
+        hand's frame, in either reading (:meth:`HandKernel.reads
+        <oscar_kit.world.compiled.HandKernel.reads>`)."""
+        if not self.fused or rules.sensors.paper_sensor_frame is None:
             return False
-        return isinstance(self.world.kernel(rules.mode), HandKernel)
+        kernel = self.world.kernel(rules.mode)
+        return isinstance(kernel, HandKernel) and kernel.reads(rules.sensors)
 
     def tools(self, mode: Mode) -> tuple[BatchContacts, MoveChecker]:
         """The (cached) contact queries and move checker of a mode."""

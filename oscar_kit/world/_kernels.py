@@ -172,6 +172,21 @@ def _hand_poses(
 
 
 @njit(cache=True, error_model="numpy")
+def _offset_row(
+    hand: FloatArray, camera: FloatArray, target: FloatArray, cap_cm: float, offset_cm: FloatArray
+) -> None:
+    """One arm's target offset in the camera frame [cm] (3,), capped to ``±cap_cm``
+    (``camera_offsets_m``: numpy's matmul of (1, 3) by a column-major 3x3)."""
+    d0 = target[0] - hand[0]
+    d1 = target[1] - hand[1]
+    d2 = target[2] - hand[2]
+    for k in range(3):
+        m = _fma(d2, camera[2, k], _fma(d0, camera[0, k], d1 * camera[1, k]))
+        v = m * 100.0
+        offset_cm[k] = min(max(v, -cap_cm), cap_cm)
+
+
+@njit(cache=True, error_model="numpy")
 def _observe_row(
     hand: FloatArray,
     camera: FloatArray,
@@ -192,14 +207,7 @@ def _observe_row(
 ) -> None:
     """One arm's capped camera-frame target offset [cm] (3,) and six sensors [cm] (6,)."""
     nbox = center.shape[1]
-    # camera_offsets_m: numpy's matmul of (1, 3) by a column-major 3x3.
-    d0 = target[0] - hand[0]
-    d1 = target[1] - hand[1]
-    d2 = target[2] - hand[2]
-    for k in range(3):
-        m = _fma(d2, camera[2, k], _fma(d0, camera[0, k], d1 * camera[1, k]))
-        v = m * 100.0
-        offset_cm[k] = min(max(v, -cap_cm), cap_cm)
+    _offset_row(hand, camera, target, cap_cm, offset_cm)
     for d in range(6):
         o0 = hand[0] + offsets[d, 0]
         o1 = hand[1] + offsets[d, 1]
@@ -243,6 +251,78 @@ def _observe_row(
 
 
 @njit(cache=True, error_model="numpy")
+def _observe_turned_row(
+    hand: FloatArray,
+    camera: FloatArray,
+    target: FloatArray,
+    s: int,
+    dirs: FloatArray,
+    radius: float,
+    floor: BoolArray,
+    center: FloatArray,
+    brot: FloatArray,
+    half: FloatArray,
+    range_cm: float,
+    cap_cm: float,
+    offset_cm: FloatArray,
+    sensors_cm: FloatArray,
+) -> None:
+    """:func:`_observe_row` with the six rays ``dirs`` (6, 3) in the hand's frame, which is the
+    camera frame ``camera``: they turn with the hand (``paper_camera``). As
+    :class:`~oscar_kit.world.layout.LayoutSensors` reads a body-frame site on the hand: the
+    world direction as its ``einsum`` sums it, ``(r0 d0 + r2 d2) + r1 d1``; the ray from the
+    sphere's surface, ``hand + radius * direction`` [m]; the floor a plane; each box a slab test
+    with the origin and direction in its frame as its ``matmul`` sums them (fused multiply-adds
+    in index order), an axis parallel where ``|direction| < 1e-15``."""
+    nbox = center.shape[1]
+    _offset_row(hand, camera, target, cap_cm, offset_cm)
+    for d in range(6):
+        e0, e1, e2 = dirs[d, 0], dirs[d, 1], dirs[d, 2]
+        w0 = (camera[0, 0] * e0 + camera[0, 2] * e2) + camera[0, 1] * e1
+        w1 = (camera[1, 0] * e0 + camera[1, 2] * e2) + camera[1, 1] * e1
+        w2 = (camera[2, 0] * e0 + camera[2, 2] * e2) + camera[2, 1] * e1
+        o0 = hand[0] + radius * w0
+        o1 = hand[1] + radius * w1
+        o2 = hand[2] + radius * w2
+        best = np.inf
+        if floor[s]:
+            if o2 <= 0.0:
+                plane = 0.0
+            elif w2 < 0.0:
+                plane = o2 / -w2
+            else:
+                plane = np.inf
+            best = min(best, plane)
+        for j in range(nbox):
+            x0 = o0 - center[s, j, 0]
+            x1 = o1 - center[s, j, 1]
+            x2 = o2 - center[s, j, 2]
+            t_near = -np.inf
+            t_far = np.inf
+            outside = False
+            for c in range(3):
+                b0, b1, b2 = brot[s, j, 0, c], brot[s, j, 1, c], brot[s, j, 2, c]
+                lo = _fma(x2, b2, _fma(x1, b1, x0 * b0))
+                ld = _fma(w2, b2, _fma(w1, b1, w0 * b0))
+                h = half[s, j, c]
+                if abs(ld) < 1e-15:
+                    t_lo = -np.inf
+                    t_hi = np.inf
+                    if abs(lo) > h:
+                        outside = True
+                else:
+                    t1 = (-h - lo) / ld
+                    t2 = (h - lo) / ld
+                    t_lo = min(t1, t2)
+                    t_hi = max(t1, t2)
+                t_near = max(t_near, t_lo) if c > 0 else t_lo
+                t_far = min(t_far, t_hi) if c > 0 else t_hi
+            if t_near <= t_far and t_far >= 0.0 and not outside:
+                best = min(best, max(t_near, 0.0))
+        sensors_cm[d] = min(best * 100.0, range_cm)
+
+
+@njit(cache=True, error_model="numpy")
 def _observe(
     hand: FloatArray,
     camera: FloatArray,
@@ -258,11 +338,34 @@ def _observe(
     safe_d: FloatArray,
     range_cm: float,
     cap_cm: float,
+    body_frame: bool,
+    dirs: FloatArray,
+    radius: float,
     offset_cm: FloatArray,
     sensors_cm: FloatArray,
 ) -> None:
-    """The capped camera-frame target offset [cm] and the six sensors [cm] of each row."""
+    """The capped camera-frame target offset [cm] and the six sensors [cm] of each row: along
+    world axes (:func:`_observe_row`), or with ``body_frame`` along ``dirs`` in the hand's
+    frame (:func:`_observe_turned_row`, rays from a sphere of ``radius`` [m])."""
     for r in range(hand.shape[0]):
+        if body_frame:
+            _observe_turned_row(
+                hand[r],
+                camera[r],
+                target[r],
+                scene[r],
+                dirs,
+                radius,
+                floor,
+                center,
+                brot,
+                half,
+                range_cm,
+                cap_cm,
+                offset_cm[r],
+                sensors_cm[r],
+            )
+            continue
         _observe_row(
             hand[r],
             camera[r],
@@ -537,13 +640,17 @@ def _run_networks(
     range_cm: float,
     cap_cm: float,
     proximity: bool,
+    body_frame: bool,
+    s_dirs: FloatArray,
+    s_radius: float,
 ) -> None:
     """Run trials ``todo`` to their ends with their networks; ``status`` gets each end.
 
-    Per trial and move: observe (the sensors as ``range_cm`` minus their distance if
-    ``proximity``, the layout reading of ``SensorLayout.encode``), the network's forward pass
-    (inputs summed in order), the action rule of ``decode_actions``, the move and its check,
-    with the sphere-box contact decided in closed form.
+    Per trial and move: observe (the sensors along world axes, or with ``body_frame`` along
+    ``s_dirs`` in the hand's frame from a sphere of ``s_radius`` [m]; read as ``range_cm`` minus
+    their distance if ``proximity``, the layout reading of ``SensorLayout.encode``), the
+    network's forward pass (inputs summed in order), the action rule of ``decode_actions``,
+    the move and its check, with the sphere-box contact decided in closed form.
     """
     nj = parents.shape[0]
     rot = np.empty((nj + 1, 3, 3))
@@ -568,24 +675,42 @@ def _run_networks(
         target_t, flags_t, s = target[t], flags[t], scene[t]
         w1, w2 = w_in[t], w_out[t]
         while True:
-            _observe_row(
-                hand_t,
-                camera_t,
-                target_t,
-                s,
-                s_offsets,
-                dirs_z,
-                s_floor,
-                s_center,
-                s_rot,
-                s_half,
-                parallel,
-                safe_d,
-                range_cm,
-                cap_cm,
-                x_offset,
-                x_sensors,
-            )
+            if body_frame:
+                _observe_turned_row(
+                    hand_t,
+                    camera_t,
+                    target_t,
+                    s,
+                    s_dirs,
+                    s_radius,
+                    s_floor,
+                    s_center,
+                    s_rot,
+                    s_half,
+                    range_cm,
+                    cap_cm,
+                    x_offset,
+                    x_sensors,
+                )
+            else:
+                _observe_row(
+                    hand_t,
+                    camera_t,
+                    target_t,
+                    s,
+                    s_offsets,
+                    dirs_z,
+                    s_floor,
+                    s_center,
+                    s_rot,
+                    s_half,
+                    parallel,
+                    safe_d,
+                    range_cm,
+                    cap_cm,
+                    x_offset,
+                    x_sensors,
+                )
             if proximity:
                 for d in range(6):
                     x_sensors[d] = range_cm - x_sensors[d]

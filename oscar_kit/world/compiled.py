@@ -133,11 +133,22 @@ class _Observer:
         self.offsets = np.ascontiguousarray(sensors._offsets, dtype=np.float64)
         self.dirs_z = np.ascontiguousarray(SENSOR_DIRECTIONS[:, 2], dtype=np.float64)
         self.range_cm = float(sensors.range_cm)
+        #: The six directions and the sphere radius [m] of rays in the hand's frame.
+        self.dirs = np.ascontiguousarray(SENSOR_DIRECTIONS, dtype=np.float64)
+        self.hand_radius_m = float(sensors.hand_radius_m)
 
     def observe(
-        self, hand: FloatArray, camera: FloatArray, target: FloatArray, scene: IntArray
+        self,
+        hand: FloatArray,
+        camera: FloatArray,
+        target: FloatArray,
+        scene: IntArray,
+        body_frame: bool = False,
     ) -> tuple[FloatArray, FloatArray]:
-        """The capped camera-frame offsets [cm] (n, 3) and the sensors [cm] (n, 6)."""
+        """The capped camera-frame offsets [cm] (n, 3) and the six hand sensors' distances
+        [cm] (n, 6): along world axes, or with ``body_frame`` along the hand's (camera) frame's
+        axes, as :class:`~oscar_kit.world.layout.LayoutSensors` reads ``paper_camera`` (the
+        camera frame is the hand's: the hand kernel needs them on one joint, unrotated)."""
         from oscar_kit.controller import TARGET_CAP_CM
 
         n = len(hand)
@@ -157,6 +168,9 @@ class _Observer:
             self.safe_d,
             self.range_cm,
             TARGET_CAP_CM,
+            bool(body_frame),
+            self.dirs,
+            self.hand_radius_m,
             offset_cm,
             sensors_cm,
         )
@@ -342,13 +356,15 @@ class HandKernel(_Observer):
         max_moves: int,
         saturate: bool,
         proximity: bool = False,
+        body_frame: bool = False,
     ) -> tuple[IntArray, FloatArray]:
         """Run every trial to its end, trial *i* moved by network *i* (the fused loop).
 
         ``q``, ``hand``, ``camera`` and ``moves`` are the trials' state now, updated in place
         (C-contiguous float64 / int64). Returns each trial's ``RUN_*`` end state and its last
         network outputs (n, 7). ``proximity``: the sensors read as the range minus their
-        distance (the ``"proximity"`` reading of a layout with the paper's sensors).
+        distance (the ``"proximity"`` reading of a layout with the paper's sensors);
+        ``body_frame``: along the hand's frame's axes (``paper_camera``, :meth:`observe`).
 
         Two things differ from the step loop's arithmetic, both within rounding:
 
@@ -412,8 +428,21 @@ class HandKernel(_Observer):
             self.range_cm,
             TARGET_CAP_CM,
             bool(proximity),
+            bool(body_frame),
+            self.dirs,
+            self.hand_radius_m,
         )
         return status, outputs
+
+    def reads(self, layout: SensorLayout) -> bool:
+        """Whether :meth:`observe` and :meth:`run_networks` read ``layout``'s sensors: the
+        paper's six hand sensors, noise-free, in either reading, along world axes or in the
+        hand's frame (the latter where this numpy sums
+        :class:`~oscar_kit.world.layout.LayoutSensors`' rays as the kernel does)."""
+        frame = layout.paper_sensor_frame
+        if frame == "body":
+            return _layout_sums_match(1, np.zeros(6, dtype=np.int64), self.dirs)
+        return frame == "world"
 
 
 def supported(contacts: BatchContacts) -> bool:
@@ -778,30 +807,40 @@ class LayoutReader:
         ``matmul`` (rays in the box frames) as the kernel does, for this layout's shapes."""
         if not _sums_match():
             return False
-        rng = np.random.default_rng(77)
-        nb, n_s = self.kernel.contacts.n_bodies, len(self.body)
-        rot = rng.normal(size=(32, nb, 3, 3))
-        r = rot[:, self.body]
-        d = self.directions
-        want = np.einsum("nsij,sj->nsi", r, d)
-        got = (r[..., 0] * d[None, :, None, 0] + r[..., 2] * d[None, :, None, 2]) + (
-            r[..., 1] * d[None, :, None, 1]
-        )
-        o, b = rng.normal(size=(4, n_s, 3)), rng.normal(size=(3, 3))
-        want2 = o @ b
-        got2 = np.array(
+        return _layout_sums_match(self.kernel.contacts.n_bodies, self.body, self.directions)
+
+
+def _layout_sums_match(n_bodies: int, body: IntArray, directions: FloatArray) -> bool:
+    """Whether this numpy build sums :class:`~oscar_kit.world.layout.LayoutSensors`' ``einsum``
+    (body-frame directions, ``(r0 d0 + r2 d2) + r1 d1``) and ``matmul`` (rays in the box
+    frames, fused multiply-adds in index order) as the compiled readers do, for sensors on
+    bodies ``body`` (S,) of an arm of ``n_bodies`` bodies along ``directions`` (S, 3); checked
+    once per shape and directions."""
+    key = f"layout {n_bodies} {body.tolist()} {directions.tolist()}"
+    if key in _CHECKED:
+        return _CHECKED[key]
+    rng = np.random.default_rng(77)
+    n_s = len(body)
+    rot = rng.normal(size=(32, n_bodies, 3, 3))
+    r = rot[:, body]
+    d = directions
+    want = np.einsum("nsij,sj->nsi", r, d)
+    got = (r[..., 0] * d[None, :, None, 0] + r[..., 2] * d[None, :, None, 2]) + (
+        r[..., 1] * d[None, :, None, 1]
+    )
+    o, b = rng.normal(size=(4, n_s, 3)), rng.normal(size=(3, 3))
+    want2 = o @ b
+    got2 = np.array(
+        [
             [
-                [
-                    [
-                        _fma_py(x[2], b[2, c], _fma_py(x[1], b[1, c], x[0] * b[0, c]))
-                        for c in range(3)
-                    ]
-                    for x in row
-                ]
-                for row in o
+                [_fma_py(x[2], b[2, c], _fma_py(x[1], b[1, c], x[0] * b[0, c])) for c in range(3)]
+                for x in row
             ]
-        )
-        return bool(np.array_equal(want, got) and np.array_equal(want2, got2))
+            for row in o
+        ]
+    )
+    _CHECKED[key] = bool(np.array_equal(want, got) and np.array_equal(want2, got2))
+    return _CHECKED[key]
 
 
 @dataclass(frozen=True)

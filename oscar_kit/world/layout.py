@@ -184,8 +184,25 @@ class SensorLayout:
     @property
     def paper_geometry(self) -> bool:
         """Whether these are the paper's six hand sensors, noise-free, in either reading
-        (the compiled hand-mode path, which applies the reading itself)."""
-        return replace(self, reading="distance").is_paper
+        and under any name (the compiled hand-mode path, which applies the reading itself)."""
+        return self.paper_sensor_frame == "world"
+
+    @property
+    def paper_sensor_frame(self) -> Frame | None:
+        """The frame of the paper's six hand sensors if these are they, noise-free, in either
+        reading and under any name: ``"world"`` (world axes, ``paper``) or ``"body"`` (the
+        hand's frame, ``paper_camera``); else ``None``. The compiled hand-mode paths read both
+        and apply the reading themselves."""
+        if self.noisy or len(self.sites) != 1:
+            return None
+        site = self.sites[0]
+        plain = replace(
+            self.without_noise(),
+            name=PAPER_LAYOUT.name,
+            reading="distance",
+            sites=(replace(site, frame="world"),),
+        )
+        return site.frame if plain == PAPER_LAYOUT else None
 
     @property
     def noisy(self) -> bool:

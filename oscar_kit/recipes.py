@@ -214,6 +214,42 @@ _DEFAULT_KNOBS = _replace(
 )
 
 
+_REFLEX_KNOBS = (
+    Knob(
+        "reflex_generations",
+        1000,
+        "beyond the paper",
+        "after the polish, 1,000 CMA-ES generations on the primary's sensor-to-hidden weights "
+        "alone, its behaviour in free space held fixed (oscar_kit.evolution.reflex): SANE and "
+        "the polish learn to reach, not to avoid (their networks collide as often as DLS). "
+        "At 300 generations, on the 10-run reproduction's primaries 0-4, collisions on the "
+        "validation protocol fell from 13.0% to 8.3 +- 2.9% and reaching rose from 78.9% to "
+        "82.0%; the selection curves were still falling (docs/recipes.md).",
+    ),
+    Knob(
+        "reflex_sensors",
+        "paper_camera",
+        "within the paper",
+        "the reflex turns the six hand sensors to the hand's frame: the paper names them "
+        "'in back of, in front of, to the left of, to the right of, above, and below the end "
+        "effector' and leaves their frame open; the design puts them on world axes, where the "
+        "same reflex left collisions at 11.7 +- 0.7% (5 seeds, docs/recipes.md).",
+    ),
+    Knob(
+        "reflex_blocked",
+        0.5,
+        "beyond the paper",
+        "half of the reflex's training trials have the box in the straight path of the hand "
+        "(one in eight does in the natural draw), so that avoiding pays.",
+    ),
+    Knob(
+        "reflex_penalty",
+        1.0,
+        "beyond the paper",
+        "a collided reflex trial loses 1 from its log-distance fitness.",
+    ),
+)
+
 RECIPES: dict[str, Recipe] = {
     "paper": Recipe(
         "paper",
@@ -224,7 +260,7 @@ RECIPES: dict[str, Recipe] = {
         "default",
         "The toolkit's recipe: the best found; each departure from the paper is measured in "
         "docs/recipes.md.",
-        _DEFAULT_KNOBS,
+        _DEFAULT_KNOBS + _REFLEX_KNOBS,
         (
             (
                 "secondary",
@@ -237,6 +273,14 @@ RECIPES: dict[str, Recipe] = {
                         "secondaries reached 1 cm within 80).",
                     ),
                     SECONDARY_POLISH,
+                    Knob(
+                        "sensors",
+                        "paper_camera",
+                        "within the paper",
+                        "the secondary reads the sensors in the frame the primary's reflex "
+                        "turned them to (a two-stage controller runs both under one layout).",
+                    ),
+                    Knob("reflex_generations", 0, "paper", "the reflex is a primary stage."),
                 ),
             ),
             (
@@ -251,6 +295,20 @@ RECIPES: dict[str, Recipe] = {
                         "steps (hand mode runs each trial in one fused compiled loop, 6-7x "
                         "the moves per second), which makes a polish many times slower.",
                     ),
+                    Knob(
+                        "reflex_generations",
+                        0,
+                        "beyond the paper",
+                        "no reflex in full-arm mode yet, for the polish's reason; its sensors "
+                        "stay on the design's world axes.",
+                    ),
+                    Knob(
+                        "sensors",
+                        "paper",
+                        "paper",
+                        "the design's six hand sensors on world axes, in both stages.",
+                    ),
+                    Knob("reflex_sensors", None, "paper", "no reflex, no turned sensors."),
                 ),
             ),
         ),

@@ -68,9 +68,9 @@ class Plan:
     recipes: tuple[str, ...]
     modes: tuple[Mode, ...]
     overrides: dict[str, Any]
-    #: At most this many polish generations where a recipe polishes (``None``: as it says);
-    #: the overrides' ``polish_*`` sizes apply only there too, since none of them turns a
-    #: polish on.
+    #: At most this many polish (and reflex) generations where a recipe has them (``None``:
+    #: as it says); the overrides' ``polish_*`` sizes apply only there too, since none of them
+    #: turns a polish on.
     polish_cap: int | None = None
 
     @classmethod
@@ -93,12 +93,17 @@ class Plan:
 
     def config(self, recipe: str, **settings: Any) -> EvolutionConfig:
         """One run's settings: the recipe's, then this plan's overrides, then ``settings``
-        (and the polish capped at :attr:`polish_cap` generations)."""
+        (and the polish and reflex capped at :attr:`polish_cap` generations)."""
         from oscar_kit.sweep import merge_settings
 
         cfg = get_recipe(recipe).config(**merge_settings(self.overrides, settings))
-        if self.polish_cap is not None and cfg.polish_generations > self.polish_cap:
-            cfg = dataclasses.replace(cfg, polish_generations=self.polish_cap)
+        if self.polish_cap is not None:
+            capped = {
+                name: self.polish_cap
+                for name in ("polish_generations", "reflex_generations")
+                if getattr(cfg, name) > self.polish_cap
+            }
+            cfg = dataclasses.replace(cfg, **capped)
         return cfg
 
 

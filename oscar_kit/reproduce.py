@@ -98,7 +98,7 @@ class Plan:
 
         cfg = get_recipe(recipe).config(**merge_settings(self.overrides, settings))
         if self.polish_cap is not None:
-            capped = {
+            capped: dict[str, Any] = {
                 name: self.polish_cap
                 for name in ("polish_generations", "reflex_generations")
                 if getattr(cfg, name) > self.polish_cap

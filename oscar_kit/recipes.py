@@ -72,12 +72,16 @@ class Recipe:
 
     def config(self, **overrides: Any) -> EvolutionConfig:
         """The settings of one run of this recipe (``seed``, ``mode``, ``stage``, ... given as
-        overrides; a ``params`` override merges key by key)."""
+        overrides; a ``params`` override merges key by key). Other ``sensors`` than the
+        recipe's are read by the reflex too, unless ``reflex_sensors`` is given as well."""
         from oscar_kit.sweep import config_from_dict, merge_settings
 
         stage = str(overrides.get("stage", "primary"))
         mode = str(overrides.get("mode", "hand"))
-        return config_from_dict(merge_settings(self.settings(stage, mode), overrides))
+        settings = self.settings(stage, mode)
+        if "sensors" in overrides and "reflex_sensors" not in overrides:
+            settings["reflex_sensors"] = None
+        return config_from_dict(merge_settings(settings, overrides))
 
 
 _PAPER_KNOBS = (

@@ -156,9 +156,14 @@ def test_final_protocol_replays_the_turned_sensors(robot, tmp_path):
 )
 def test_bad_reflex_settings_are_refused(robot, tmp_path, changes, message):
     with pytest.raises(OscarError, match=message):
-        cfg = _config(**changes)
+        _config(**changes)  # refused before any generation runs
+    if "reflex_sensors" in changes and changes["reflex_sensors"] != "nope":
+        # ... and by the stage, for a start network read under other sensors.
+        cfg = _config()
         run = EvolutionRun(cfg, tmp_path, robot=robot, progress=False)
-        Reflex(cfg, run.runner, _network(4), run.fitness, tmp_path)
+        start = _network(4, "arm" if changes["reflex_sensors"] != "arm" else "paper_20cm")
+        with pytest.raises(InvalidArgument, match=message):
+            Reflex(cfg, run.runner, start, run.fitness, tmp_path)
 
 
 def test_secondary_refuses_reflex_and_a_primary_of_other_sensors(robot, tmp_path):

@@ -90,6 +90,24 @@ def _check_integer(name: str, value: object, minimum: int) -> None:
         raise InvalidArgument(f"{name} must be {what}, got {value!r}")
 
 
+def check_reflex_layout(layout: SensorLayout, network: SensorLayout) -> SensorLayout:
+    """``layout`` if a network reading ``network`` can be taught a reflex under it: the same
+    sensor count, range and reading (so that free space stays as it was).
+
+    Raises:
+        InvalidArgument: They differ (the message names both).
+    """
+    mine = (layout.n_inputs, layout.range_cm, layout.reading)
+    if mine != (network.n_inputs, network.range_cm, network.reading):
+        raise InvalidArgument(
+            f"reflex_sensors {layout.name!r} ({layout.n_inputs} inputs, {layout.range_cm} cm, "
+            f"{layout.reading!r}) must have the network's sensor count, range and reading "
+            f"({network.name!r}: {network.n_inputs} inputs, {network.range_cm} cm, "
+            f"{network.reading!r}); set reflex_sensors to such a layout, or reflex_generations=0"
+        )
+    return layout
+
+
 def _check_number(name: str, value: object, bound: str) -> float:
     """``value`` as a float, refused unless a finite number ``> 0`` or ``>= 0`` (``bound``)."""
     if isinstance(value, bool) or not isinstance(value, int | float):
@@ -255,7 +273,10 @@ class EvolutionConfig:
                 raise InvalidArgument(
                     f"reflex_sensors must be a layout name or None, got {self.reflex_sensors!r}"
                 )
-            self.reflex_layout  # noqa: B018 (validates the name)
+            if self.reflex_generations:
+                check_reflex_layout(self.reflex_layout, self.layout)
+            else:
+                self.reflex_layout  # noqa: B018 (validates the name)
         object.__setattr__(self, "input_scale", check_scale("input_scale", self.input_scale))
         object.__setattr__(self, "output_scale", check_scale("output_scale", self.output_scale))
         if not isinstance(self.common_trials, bool):

@@ -38,7 +38,7 @@ import numpy as np
 import numpy.typing as npt
 
 from oscar_kit.errors import InvalidArgument
-from oscar_kit.evolution.config import EvolutionConfig
+from oscar_kit.evolution.config import EvolutionConfig, check_reflex_layout
 from oscar_kit.evolution.polish import Polish
 from oscar_kit.evolution.trials import Outcomes, TrialRunner, TrialSet, sample_trials
 from oscar_kit.network import ControllerNetwork
@@ -63,21 +63,9 @@ def reflex_layout(config: EvolutionConfig, start: ControllerNetwork) -> SensorLa
         InvalidArgument: The layout has another number of sensors, range or reading than the
             network's (the network's free-space behaviour would change).
     """
-    mine = start.layout
     if config.reflex_sensors is None:
-        return mine
-    layout = config.reflex_layout
-    if (layout.n_inputs, layout.range_cm, layout.reading) != (
-        mine.n_inputs,
-        mine.range_cm,
-        mine.reading,
-    ):
-        raise InvalidArgument(
-            f"reflex_sensors {layout.name!r} ({layout.n_inputs} inputs, {layout.range_cm} cm, "
-            f"{layout.reading!r}) must have the network's sensor count, range and reading "
-            f"({mine.name!r}: {mine.n_inputs} inputs, {mine.range_cm} cm, {mine.reading!r})"
-        )
-    return layout
+        return start.layout
+    return check_reflex_layout(config.reflex_layout, start.layout)
 
 
 class Reflex(Polish):

@@ -99,8 +99,9 @@ def test_reflex_trials_put_the_box_in_the_way(robot, tmp_path):
         box_in_the_way(robot, reflex.runner.task(int(k), 5.0), q, t)
         for k, q, t in zip(trials.placement, trials.start_q, trials.target, strict=True)
     ]
-    assert all(way[:5])
+    assert all(way[5:]) and sum(way[:5]) < 5  # the natural draws first, then the blocked
     np.testing.assert_array_equal(trials.start_q, reflex.trials(0).start_q)  # seeded
+    assert not np.array_equal(trials.start_q, reflex.trials(1).start_q)
 
 
 def test_reflex_resumes_bit_for_bit_and_turns_the_sensors(robot, tmp_path):

@@ -37,10 +37,17 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from oscar_kit.controller import PRIMARY_STEP_DEG
 from oscar_kit.errors import InvalidArgument
 from oscar_kit.evolution.config import EvolutionConfig, check_reflex_layout
 from oscar_kit.evolution.polish import Polish
-from oscar_kit.evolution.trials import Outcomes, TrialRunner, TrialSet, sample_trials
+from oscar_kit.evolution.trials import (
+    Outcomes,
+    TrialRunner,
+    TrialSet,
+    box_in_the_way,
+    sample_trials,
+)
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.targets import paper_targets
 from oscar_kit.task import OUTCOMES
@@ -51,6 +58,9 @@ FloatArray = npt.NDArray[np.float64]
 _STREAM_REFLEX = 8
 CHECKPOINT = "reflex_checkpoint.pkl"
 _COLLISION = OUTCOMES.index("collision")
+#: Candidate draws per blocked trial after which the reflex gives up (one in eight natural
+#: draws has the box in the way).
+_MAX_DRAWS_PER_TRIAL = 1000
 #: The network's inputs before its sensors: the target offset's three components.
 _N_OFFSET = 3
 
@@ -162,14 +172,48 @@ class Reflex(Polish):
         )
 
     def trials(self, generation: int) -> TrialSet:
-        """``polish_trials`` training trials from ``(seed, 8, generation, j)``, the first
-        ``reflex_blocked`` share of them with the box in the way."""
+        """``polish_trials`` training trials of a generation: the first ``reflex_blocked``
+        share with the box in the way, the rest natural draws.
+
+        Candidate ``j`` is drawn from its own generator ``(seed, 8, generation, j)`` (so the
+        starts are drawn in batches): candidates ``0 .. n_free - 1`` are the natural trials;
+        the blocked ones are the first candidates from ``n_free`` on whose box lies in the
+        straight path of the hand (:func:`~oscar_kit.evolution.trials.box_in_the_way`).
+        """
         cfg = self.config
         n = cfg.polish_trials
-        rngs = [np.random.default_rng([cfg.seed, _STREAM_REFLEX, generation, j]) for j in range(n)]
         n_blocked = round(cfg.reflex_blocked * n)
-        blocked = [j < n_blocked for j in range(n)]
-        return sample_trials(self.runner.robot, paper_targets().train, rngs, self.runner, blocked)
+        n_free = n - n_blocked
+
+        def draw(lo: int, hi: int) -> TrialSet:
+            rngs = [
+                np.random.default_rng([cfg.seed, _STREAM_REFLEX, generation, j])
+                for j in range(lo, hi)
+            ]
+            return sample_trials(self.runner.robot, paper_targets().train, rngs, self.runner)
+
+        parts = [draw(0, n_free)]
+        found, lo = 0, n_free
+        while found < n_blocked:
+            if lo > n_free + _MAX_DRAWS_PER_TRIAL * n_blocked:
+                raise InvalidArgument(
+                    f"no {n_blocked} trials with the box in the way among "
+                    f"{lo - n_free} draws; lower reflex_blocked"
+                )
+            hi = lo + max(64, 10 * (n_blocked - found))
+            pool = draw(lo, hi)
+            way = [
+                box_in_the_way(self.runner.robot, self.runner.task(int(k), PRIMARY_STEP_DEG), q, t)
+                for k, q, t in zip(pool.placement, pool.start_q, pool.target, strict=True)
+            ]
+            rows = np.flatnonzero(way)[: n_blocked - found]
+            parts.append(TrialSet(pool.placement[rows], pool.start_q[rows], pool.target[rows]))
+            found, lo = found + len(rows), hi
+        return TrialSet(
+            np.concatenate([p.placement for p in parts]),
+            np.concatenate([p.start_q for p in parts]),
+            np.concatenate([p.target for p in parts]),
+        )
 
     def _penalised(self, outcomes: Outcomes, per_network: int) -> FloatArray:
         fit = self._fitness(outcomes, per_network)

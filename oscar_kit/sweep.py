@@ -170,8 +170,10 @@ def _run_or_read(spec: RunSpec) -> dict[str, Any]:
     # The sweep owns its run folders: a run is resumed from its checkpoint, or, if it left
     # none (killed before its first), started afresh over what it left.
     resume = (out / CHECKPOINT).is_file() and _same_primary(spec)
-    # Its best network is about to change (e.g. a polish added to a finished run).
-    (out / "validation.json").unlink(missing_ok=True)
+    # Its best network is about to change (e.g. a polish added to a finished run): its old
+    # report must not pass for the new one's if this run is killed before it ends.
+    for name in ("validation.json", "final_report.json"):
+        (out / name).unlink(missing_ok=True)
     result = run.run(resume=resume, overwrite=not resume)
     if result.final_report is None:
         raise InvalidArgument(f"run {out} produced no final report")

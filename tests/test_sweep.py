@@ -203,3 +203,39 @@ def test_a_polish_added_later_resumes_and_a_stale_secondary_is_rerun(tmp_path) -
     assert polished.metadata["polish"]["polish_generations"] == 5
     rows = (tmp_path / "primary" / "polish_history.csv").read_text().splitlines()
     assert rows[-1].split(",")[0] == "5"
+
+
+def test_a_run_killed_in_its_reflex_is_not_read_as_finished(tmp_path, monkeypatch) -> None:
+    """A reflex added to a finished run, killed before it ends, is run again by the next sweep:
+    the old final report does not pass for the new network's."""
+    from oscar_kit.network import ControllerNetwork
+    from oscar_kit.sweep import RunSpec, run_specs
+
+    def spec(**extra: object) -> RunSpec:
+        return RunSpec("p", 2, config_from_dict({**TINY, "seed": 2, **extra}), tmp_path / "p")
+
+    first = run_specs([spec()], workers=1, progress=False)[0]
+    reflex = {
+        "reflex_generations": 4,
+        "reflex_sensors": "paper_camera",
+        "polish_trials": 4,
+        "polish_popsize": 4,
+        "polish_select_trials": 10,
+        "polish_select_every": 2,
+    }
+    run = EvolutionRun.run
+
+    def killed(self, *args, **kwargs):  # a stand-in for a run killed in its reflex
+        run(self, *args, **{**kwargs, "stop_after": 3})
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(EvolutionRun, "run", killed)
+    with pytest.raises(KeyboardInterrupt):
+        run_specs([spec(**reflex)], workers=1, progress=False)
+    monkeypatch.setattr(EvolutionRun, "run", run)
+    assert not (tmp_path / "p" / "final_report.json").exists()
+    again = run_specs([spec(**reflex)], workers=1, progress=False)[0]
+    best = ControllerNetwork.load(tmp_path / "p" / "best.npz")
+    assert best.metadata["reflex"]["reflex_generations"] == 4
+    assert best.layout.name == "paper_camera"
+    assert again["history"] == first["history"]  # SANE's part was resumed

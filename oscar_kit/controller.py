@@ -28,7 +28,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.errors import ControllerError, as_float_array
+from oscar_kit.errors import ControllerError, InvalidArgument, as_float_array
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -156,6 +156,17 @@ class TwoStageController:
         max_primary_moves: int = 40,
         max_secondary_moves: int = 40,
     ) -> None:
+        from oscar_kit.reach.rules import ReachRules, same_sensors
+
+        rules = [getattr(stage, "rules", None) for stage in (primary, secondary)]
+        if all(isinstance(r, ReachRules) for r in rules):
+            first, second = rules[0].sensors, rules[1].sensors  # type: ignore[union-attr]
+            if not same_sensors(first, second):
+                raise InvalidArgument(
+                    f"the primary reads sensor layout {first.name!r} and the secondary "
+                    f"{second.name!r}: a two-stage controller reads one layout (evolve the "
+                    "secondary with the primary's sensors)"
+                )
         self.primary = primary
         self.secondary = secondary
         self.max_primary_moves = max_primary_moves

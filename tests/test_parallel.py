@@ -107,8 +107,9 @@ def test_evolution_history_identical_across_backends(robot, tmp_path, variant) -
     base = dict(generations=3, seed=5, params=params, final_protocol=False, **variant)
     if variant.get("stage") == "secondary":
         path = tmp_path / "primary.npz"
-        ok.load_pretrained("primary", "hand").save(path)
+        primary = ok.load_pretrained("primary", "hand").save(path)
         base["primary_path"] = str(path)
+        base["sensors"] = ok.ControllerNetwork.load(primary).layout.name  # read as evolved
     one = EvolutionRun(EvolutionConfig(**base), tmp_path / "a", robot=robot, progress=False).run()
     two = EvolutionRun(
         EvolutionConfig(**base, workers=2), tmp_path / "b", robot=robot, progress=False

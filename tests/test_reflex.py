@@ -179,3 +179,28 @@ def test_secondary_refuses_reflex_and_a_primary_of_other_sensors(robot, tmp_path
         stage="secondary", primary_path=str(path), reflex_generations=0, sensors="paper_camera"
     )
     EvolutionRun(ok, tmp_path / "run", robot=robot, progress=False).close()
+
+
+def test_two_stages_of_other_sensors_are_refused(robot) -> None:
+    """A primary whose reflex turned its sensors runs with a secondary of the same sensors
+    only: both the controller and the batched protocol say so (a network is never read under
+    sensors it was not evolved with, nor under another reading)."""
+    import oscar_kit as ok
+    from oscar_kit.controller import TwoStageController
+    from oscar_kit.rollout.evaluate import evaluate_networks
+
+    turned = _network(7, "paper_camera")
+    secondary = ControllerNetwork(
+        turned.labels, turned.weights, "secondary", {"sensors": get_layout("paper").to_dict()}
+    )
+    with pytest.raises(InvalidArgument, match="a two-stage controller reads one layout"):
+        TwoStageController(turned, secondary)
+    with pytest.raises(InvalidArgument, match="reads sensor layout 'paper'"):
+        evaluate_networks(turned, secondary, robot=robot, targets=np.array([[0.3, 0.2, 0.3]]))
+    proximity = _network(7, "paper_proximity")
+    with pytest.raises(InvalidArgument, match="reads sensor layout 'paper_proximity'"):
+        ok.evaluate(proximity, rules=ok.ReachRules(), robot=robot)
+    same = ControllerNetwork(
+        turned.labels, turned.weights, "secondary", {"sensors": turned.layout.to_dict()}
+    )
+    TwoStageController(turned, same)  # one layout: fine

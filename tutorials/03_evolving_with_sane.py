@@ -66,7 +66,10 @@ print("best network from generation", best.metadata["generation"], "saved in", o
 # After its SANE generations, `default` *polishes* the best network: CMA-ES adapts its gene
 # weights (the connections stay) on 200 common trials per generation, and keeps the best on
 # fixed selection trials of training targets (`oscar_kit.evolution.polish`; +11 points within
-# 10 cm over 5 seeds).
+# 10 cm over 5 seeds). Then a *reflex* stage teaches the primary to avoid: CMA-ES adapts only
+# its sensor weights, so that wherever no sensor sees anything the network moves as before, on
+# trials of which half have the box in the way, with the sensors turned to the hand's frame
+# (`oscar_kit.evolution.reflex`; `docs/recipes.md` has its measured effect).
 
 # %%
 for knob in get_recipe("default").knobs:
@@ -80,6 +83,8 @@ recipe_run = recipe_config(
 )
 print("trials per network:", recipe_run.trials_per_network, "shared:", recipe_run.common_trials)
 print("polish generations after SANE:", recipe_run.polish_generations)
+print("reflex generations after the polish:", recipe_run.reflex_generations)
+print("the reflex reads the sensors of layout:", recipe_run.reflex_sensors)
 
 # %% [markdown]
 # ## Comparing variants over seeds

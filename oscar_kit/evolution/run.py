@@ -51,6 +51,7 @@ from oscar_kit.files import (
     temporary_path,
 )
 from oscar_kit.network import ControllerNetwork, decode_neurons, network_digest
+from oscar_kit.reach.rules import same_sensors
 from oscar_kit.robot import Oscar6
 from oscar_kit.rollout import BatchedBackend, RolloutBackend
 from oscar_kit.rollout.parallel import ProcessBackend, RayBackend, SplitBackend
@@ -179,12 +180,8 @@ class EvolutionRun:
             self.primary = ControllerNetwork.load(config.primary_path)
             if self.primary.stage != "primary":
                 raise InvalidArgument(f"{config.primary_path!r} is a {self.primary.stage} network")
-            theirs, mine = self.primary.layout.without_noise(), config.layout.without_noise()
-            if (theirs.sites, theirs.range_m, theirs.reading) != (
-                mine.sites,
-                mine.range_m,
-                mine.reading,
-            ):
+            theirs, mine = self.primary.layout, config.layout
+            if not same_sensors(theirs, mine):
                 raise InvalidArgument(
                     f"the primary {config.primary_path!r} reads sensor layout {theirs.name!r}; "
                     f"the secondary stage runs it under its own sensors {mine.name!r}: evolve "

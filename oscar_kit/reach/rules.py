@@ -215,6 +215,13 @@ def replay_rules(
     return as_rules(rules, mode, step_limit_deg, max_moves, joint_limits)
 
 
+def same_sensors(a: SensorLayout, b: SensorLayout) -> bool:
+    """Whether two layouts give the same readings: the same sites, range and reading (their
+    names and noise aside)."""
+    a, b = a.without_noise(), b.without_noise()
+    return (a.sites, a.range_m, a.reading) == (b.sites, b.range_m, b.reading)
+
+
 def check_sensors(controller: object, rules: ReachRules) -> None:
     """Raise :class:`InvalidArgument` if ``controller`` records a sensor layout (an evolved
     network) other than the one ``rules`` give it: a network reads the inputs it was evolved
@@ -222,8 +229,8 @@ def check_sensors(controller: object, rules: ReachRules) -> None:
     recorded = getattr(controller, "rules", None)
     if not isinstance(recorded, ReachRules):
         return
-    mine, theirs = recorded.sensors.without_noise(), rules.sensors.without_noise()
-    if (mine.sites, mine.range_m) != (theirs.sites, theirs.range_m):
+    mine, theirs = recorded.sensors, rules.sensors
+    if not same_sensors(mine, theirs):
         raise InvalidArgument(
             f"the network reads sensor layout {mine.name!r} ({mine.n_inputs} inputs), not "
             f"{theirs.name!r} ({theirs.n_inputs} inputs): run it under the layout it was "

@@ -25,7 +25,13 @@ from oscar_kit.errors import InvalidArgument
 from oscar_kit.evaluation import Report, protocol_trials, summarize_arrays
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.reach.results import scores
-from oscar_kit.reach.rules import OUTCOMES, JointLimitRule, ReachRules, replay_rules
+from oscar_kit.reach.rules import (
+    OUTCOMES,
+    JointLimitRule,
+    ReachRules,
+    check_sensors,
+    replay_rules,
+)
 from oscar_kit.robot import Oscar6
 from oscar_kit.rollout.base import CODE_MAX_MOVES, CODE_STOPPED, RolloutBackend, TrialBatch
 from oscar_kit.rollout.batched import BatchedBackend
@@ -95,6 +101,7 @@ def evaluate_networks(
         codes, moves, score = result.outcome, result.moves, result.score
         distance, name = result.final_distance_cm, primary.name
     else:
+        check_sensors(secondary, rules)  # one layout for both stages (TwoStageController's)
         both = _two_stage(backend, primary, secondary, batch, rules)
         final = both.secondary
         budget = 2 * rules.max_moves

@@ -239,3 +239,23 @@ def test_a_run_killed_in_its_reflex_is_not_read_as_finished(tmp_path, monkeypatc
     assert best.metadata["reflex"]["reflex_generations"] == 4
     assert best.layout.name == "paper_camera"
     assert again["history"] == first["history"]  # SANE's part was resumed
+
+
+def test_a_copied_reproduction_folder_is_read_back(tmp_path) -> None:
+    """A secondary run copied with its primary to another folder is the same run (its primary
+    is checked by digest, not by path): read back, not refused or re-run."""
+    import shutil
+
+    from oscar_kit.sweep import RunSpec, run_specs
+
+    def specs(root):
+        primary = RunSpec("p", 3, config_from_dict({**TINY, "seed": 3}), root / "p")
+        cfg = {**TINY, "seed": 3, "stage": "secondary", "primary_path": str(root / "p/best.npz")}
+        return primary, RunSpec("s", 3, config_from_dict(cfg), root / "s")
+
+    first = run_specs(list(specs(tmp_path / "a")), workers=1, progress=False)
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    stamp = (tmp_path / "b" / "s" / "best.npz").stat().st_mtime_ns
+    again = run_specs(list(specs(tmp_path / "b")), workers=1, progress=False)
+    assert [r["row"] for r in again] == [r["row"] for r in first]
+    assert (tmp_path / "b" / "s" / "best.npz").stat().st_mtime_ns == stamp  # not re-run

@@ -390,8 +390,17 @@ class EvolutionConfig:
         if isinstance(theirs.get("params"), dict):
             theirs["params"] = {"neuron_mutation": "below_top", **theirs["params"]}
         # The polish runs after the SANE generations and checks its own checkpoint, so a
-        # finished SANE run can be resumed with a polish added.
-        ignored = ("generations", "checkpoint_every", "final_protocol", "workers", "ray_address")
+        # finished SANE run can be resumed with a polish added. A secondary's primary is the
+        # same network wherever its file now lies: runs check it by its digest, not its path
+        # (a copied or moved run folder resumes).
+        ignored = (
+            "generations",
+            "checkpoint_every",
+            "final_protocol",
+            "workers",
+            "ray_address",
+            "primary_path",
+        )
         for key in ignored + POLISH_KNOBS + REFLEX_KNOBS:
             mine.pop(key, None)
             theirs.pop(key, None)

@@ -167,6 +167,10 @@ class TwoStageController:
                     f"{second.name!r}: a two-stage controller reads one layout (evolve the "
                     "secondary with the primary's sensors)"
                 )
+        #: The primary's recorded rules (evolved networks have them), else ``None``: the
+        #: controller is replayed under them, so both stages read the sensors they were
+        #: evolved with (:func:`~oscar_kit.reach.rules.replay_rules`).
+        self.rules = rules[0] if isinstance(rules[0], ReachRules) else None
         self.primary = primary
         self.secondary = secondary
         self.max_primary_moves = max_primary_moves

@@ -91,7 +91,7 @@ def test_observation_is_the_papers_input(env) -> None:
     targets = ok.paper_targets()
     primary = ok.load_pretrained("primary", "hand")  # drives the hand close to the targets
     uncapped = sensed = steps = 0
-    for seed in range(16):
+    for seed in range(32):
         split = ("train", "test")[seed % 2]
         obs, info = env.reset(seed=seed, options={"split": split})
         target = getattr(targets, split)[info["target_index"]]

@@ -61,18 +61,20 @@ def test_primary_hand_on_the_full_protocol(robot) -> None:
     report = ok.evaluate(ok.load_pretrained("primary", "hand"), mode="hand", seed=0, robot=robot)
     assert report.n_trials == 587
     assert report.joint_limits == "saturate"  # replayed under the rule it was evolved under
-    assert report.pct_within_10cm == pytest.approx(83.135, abs=1e-3)
-    assert report.pct_collision == pytest.approx(10.392, abs=1e-3)
-    assert report.mean_final_distance_cm == pytest.approx(12.250, abs=1e-3)
+    # ... and under the sensors its reflex turned to the hand frame.
+    assert ok.load_pretrained("primary", "hand").layout.name == "paper_camera"
+    assert report.pct_within_10cm == pytest.approx(86.882, abs=1e-3)
+    assert report.pct_collision == pytest.approx(3.918, abs=1e-3)
+    assert report.mean_final_distance_cm == pytest.approx(8.970, abs=1e-3)
 
 
 def test_two_stage_hand_on_the_full_protocol(robot) -> None:
     report = ok.evaluate(
         pretrained_two_stage("hand"), mode="hand", seed=0, robot=robot, max_moves=80
     )
-    assert report.pct_within_10cm == pytest.approx(87.223, abs=1e-3)
-    assert report.pct_within_1cm == pytest.approx(68.654, abs=1e-3)
-    assert report.mean_final_distance_cm == pytest.approx(9.691, abs=1e-3)
+    assert report.pct_within_10cm == pytest.approx(90.460, abs=1e-3)
+    assert report.pct_within_1cm == pytest.approx(38.330, abs=1e-3)
+    assert report.mean_final_distance_cm == pytest.approx(6.851, abs=1e-3)
 
 
 def test_full_arm_controllers_on_the_full_protocol(robot) -> None:

@@ -203,4 +203,5 @@ def test_two_stages_of_other_sensors_are_refused(robot) -> None:
     same = ControllerNetwork(
         turned.labels, turned.weights, "secondary", {"sensors": turned.layout.to_dict()}
     )
-    TwoStageController(turned, same)  # one layout: fine
+    both = TwoStageController(turned, same)  # one layout: fine, and replayed under it
+    assert both.rules is not None and both.rules.sensors.name == "paper_camera"

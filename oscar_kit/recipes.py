@@ -228,7 +228,9 @@ _REFLEX_KNOBS = (
         "the polish learn to reach, not to avoid (their networks collide as often as DLS). "
         "At 300 generations, on the 10-run reproduction's primaries 0-4, collisions on the "
         "validation protocol fell from 13.0% to 8.3 +- 2.9% and reaching rose from 78.9% to "
-        "82.0%; the selection curves were still falling (docs/recipes.md).",
+        "82.0%; the selection curves were still falling. With 1,000, over the 10 reproduction "
+        "runs (paired), collisions fell from 11.6% to 5.4% and reaching rose from 78.6% to "
+        "81.9% on the test protocol, every run gaining (docs/recipes.md).",
     ),
     Knob(
         "reflex_sensors",

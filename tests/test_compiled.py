@@ -55,7 +55,12 @@ def test_fused_loop_equals_the_step_loop_to_rounding(
 
 @pytest.mark.parametrize(
     ("sensors", "joint_limits"),
-    [("paper_camera", "saturate"), ("paper_camera", "end"), ("camera_proximity", "saturate")],
+    [
+        ("paper_camera", "saturate"),
+        ("paper_camera", "end"),
+        ("camera_proximity", "saturate"),
+        ("camera_20cm", "saturate"),
+    ],
 )
 def test_fused_loop_reads_the_hand_frame_sensors(
     robot, backends, fused, sensors: str, joint_limits: str
@@ -104,7 +109,7 @@ def _sightings(backend: BatchedBackend, trials, rules: ReachRules) -> tuple[int,
     return floor, boxes
 
 
-@pytest.mark.parametrize("sensors", ["paper_camera", "camera_proximity"])
+@pytest.mark.parametrize("sensors", ["paper_camera", "camera_proximity", "camera_20cm"])
 def test_compiled_hand_frame_batches_equal_numpy(robot, backends, sensors: str) -> None:
     """The lock-step loop with the compiled move and hand-frame sensors is numpy's bit for bit."""
     numpy_path, compiled = backends

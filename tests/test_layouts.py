@@ -326,14 +326,19 @@ def test_the_hand_kernel_reads_the_paper_sensors_in_either_frame(robot) -> None:
         "paper_camera": "body",
         "paper_proximity": "world",
         "camera_proximity": "body",
+        "camera_20cm": None,
+        "camera_30cm": None,
     }
+    # The compiled hand paths read the six hand sensors at any range (passed to the kernel).
+    six = {name: layout.hand_six_frame for name, layout in LAYOUTS.items()}
+    assert six == {**frames, "paper_20cm": "world", "camera_20cm": "body", "camera_30cm": "body"}
     assert get_layout("paper_camera").replace(name="copy").paper_sensor_frame == "body"
     assert get_layout("paper_camera").replace(dropout=0.1).paper_sensor_frame is None
     if not HAVE_NUMBA:
         pytest.skip("numba is not installed")
     trials = protocol_batch(robot, seed=1).take(np.arange(0, 587, 2))
     slow, fast = World(robot, ok.paper_scenes(), kernel="numpy"), World(robot, ok.paper_scenes())
-    for name in ("paper_camera", "camera_proximity"):
+    for name in ("paper_camera", "camera_proximity", "camera_20cm"):
         rules = ReachRules(sensors=name)
         a = Lockstep(slow, rules, trials.start_q, trials.target, trials.placement)
         b = Lockstep(fast, rules, trials.start_q, trials.target, trials.placement)
@@ -347,7 +352,7 @@ def test_the_hand_kernel_reads_the_paper_sensors_in_either_frame(robot) -> None:
             np.testing.assert_array_equal(sb.trial, sa.trial)
             np.testing.assert_array_equal(sb.sensors_cm, sa.sensors_cm)
             np.testing.assert_array_equal(sb.offset_cm, sa.offset_cm)
-            clear = 10.0 if rules.sensors.reading == "distance" else 0.0
+            clear = rules.sensors.range_cm if rules.sensors.reading == "distance" else 0.0
             seen_close += int((sa.sensors_cm != clear).sum())
             dq = rng.uniform(-1, 1, size=(len(sa), 3)) * np.radians(5.0)
             a.step(np.zeros(len(sa), dtype=bool), dq)

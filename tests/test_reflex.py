@@ -87,6 +87,32 @@ def test_free_space_is_left_alone(robot, tmp_path, sensors, clear):
     np.testing.assert_array_equal(w_out, np.broadcast_to(start.w_out, w_out.shape))
 
 
+@pytest.mark.parametrize(
+    ("reflex_sensors", "clear"), [("camera_20cm", 20.0), ("camera_30cm", 30.0)]
+)
+def test_a_longer_range_leaves_free_space_alone(robot, tmp_path, reflex_sensors, clear):
+    """Sensors that see farther read their range when clear: the reflex scales the sensor
+    weights by the ratio of the ranges, so every candidate computes in free space what the
+    10 cm start network computes there."""
+    start = _network(4)
+    cfg = _config(reflex_sensors=reflex_sensors)
+    run = EvolutionRun(cfg, tmp_path, robot=robot, progress=False)
+    reflex = Reflex(cfg, run.runner, start, run.fitness, tmp_path)
+    assert reflex.runner.rules.sensors.range_cm == clear
+    rng = np.random.default_rng(6)
+    points = reflex.start_point() + rng.normal(size=(4, reflex.start_point().size))
+    w_in, w_out = reflex._matrices(np.concatenate([reflex.start_point()[None], points]))
+    for i in range(len(w_in)):
+        np.testing.assert_allclose(
+            forward(w_in[i], w_out[i], _inputs(np.random.default_rng(8), clear)),
+            forward(start.w_in, start.w_out, _inputs(np.random.default_rng(8), 10.0)),
+            atol=1e-12,
+        )
+    # The search starts from the start's sensor weights times 10 cm / the range.
+    np.testing.assert_allclose(w_in[0][:, 3:], start.w_in[:, 3:] * 10.0 / clear, atol=1e-12)
+    np.testing.assert_array_equal(w_in[0][:, :3], start.w_in[:, :3])
+
+
 def test_reflex_trials_put_the_box_in_the_way(robot, tmp_path):
     from oscar_kit.evolution.trials import box_in_the_way
 
@@ -162,7 +188,7 @@ def test_bad_reflex_settings_are_refused(robot, tmp_path, changes, message):
         # ... and by the stage, for a start network read under other sensors.
         cfg = _config()
         run = EvolutionRun(cfg, tmp_path, robot=robot, progress=False)
-        start = _network(4, "arm" if changes["reflex_sensors"] != "arm" else "paper_20cm")
+        start = _network(4, "arm" if changes["reflex_sensors"] != "arm" else "paper_proximity")
         with pytest.raises(InvalidArgument, match=message):
             Reflex(cfg, run.runner, start, run.fitness, tmp_path)
 

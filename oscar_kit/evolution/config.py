@@ -92,18 +92,21 @@ def _check_integer(name: str, value: object, minimum: int) -> None:
 
 def check_reflex_layout(layout: SensorLayout, network: SensorLayout) -> SensorLayout:
     """``layout`` if a network reading ``network`` can be taught a reflex under it: the same
-    sensor count, range and reading (so that free space stays as it was).
+    sensor count and reading, any range. A longer or shorter range keeps free space as it was:
+    under ``"distance"`` the reflex first scales the network's sensor weights by the ratio of
+    the ranges, so that clear sensors feed every hidden unit what they fed it before; under
+    ``"proximity"`` a clear sensor reads 0 at any range.
 
     Raises:
-        InvalidArgument: They differ (the message names both).
+        InvalidArgument: They differ in count or reading (the message names both).
     """
-    mine = (layout.n_inputs, layout.range_cm, layout.reading)
-    if mine != (network.n_inputs, network.range_cm, network.reading):
+    mine = (layout.n_inputs, layout.reading)
+    if mine != (network.n_inputs, network.reading):
         raise InvalidArgument(
-            f"reflex_sensors {layout.name!r} ({layout.n_inputs} inputs, {layout.range_cm} cm, "
-            f"{layout.reading!r}) must have the network's sensor count, range and reading "
-            f"({network.name!r}: {network.n_inputs} inputs, {network.range_cm} cm, "
-            f"{network.reading!r}); set reflex_sensors to such a layout, or reflex_generations=0"
+            f"reflex_sensors {layout.name!r} ({layout.n_inputs} inputs, {layout.reading!r}) "
+            f"must have the network's sensor count and reading ({network.name!r}: "
+            f"{network.n_inputs} inputs, {network.reading!r}); set reflex_sensors to such a "
+            "layout, or reflex_generations=0"
         )
     return layout
 

@@ -14,9 +14,11 @@ left alone:
 * the network is first rewritten with one gene per unit (every sensor-to-hidden weight
   exists; :meth:`~oscar_kit.network.ControllerNetwork.from_matrices`), its connections and
   output weights as they were;
-* ``reflex_sensors`` may turn the sensors to another layout of the same count, range and
-  reading, e.g. ``"paper_camera"``: the hand frame, whose sensors turn with the hand. The
-  network then records that layout and is replayed under it;
+* ``reflex_sensors`` may turn the sensors to another layout of the same count and reading,
+  e.g. ``"paper_camera"``: the hand frame, whose sensors turn with the hand, or
+  ``"camera_20cm"``, which also sees twice as far. The network then records that layout and
+  is replayed under it. Under ``"distance"`` another range first scales the sensor weights by
+  the ratio of the ranges (a clear sensor reads the range), so free space is unchanged;
 * each CMA-ES generation scores its candidates on ``polish_trials`` common training trials,
   drawn afresh, a share ``reflex_blocked`` of them with the box in the straight path of the
   hand (:func:`~oscar_kit.evolution.trials.box_in_the_way`); the fitness is the run's own
@@ -70,8 +72,8 @@ def reflex_layout(config: EvolutionConfig, start: ControllerNetwork) -> SensorLa
     settings), or the start network's own.
 
     Raises:
-        InvalidArgument: The layout has another number of sensors, range or reading than the
-            network's (the network's free-space behaviour would change).
+        InvalidArgument: The layout has another number of sensors or reading than the
+            network's.
     """
     if config.reflex_sensors is None:
         return start.layout
@@ -116,6 +118,9 @@ class Reflex(Polish):
                 config.scenes,
             )
         w_in, w_out = start.w_in / start.input_scale, start.w_out / start.output_scale
+        if layout.reading == "distance" and layout.range_cm != start.layout.range_cm:
+            w_in = w_in.copy()  # a clear sensor reads the new range: the same sums as before
+            w_in[:, _N_OFFSET:] *= start.layout.range_cm / layout.range_cm
         meta = {**start.metadata, "sensors": layout.to_dict()}
         dense = ControllerNetwork.from_matrices(w_in, w_out, start.stage, meta)
         dense = ControllerNetwork(

@@ -207,7 +207,7 @@ class Lockstep:
         self.kernel: HandKernel | ArmKernel | None = None
         if self._full_arm:
             self.kernel = world.kernel(rules.mode)
-        elif self.layout.paper_sensor_frame is not None:
+        elif self.layout.hand_six_frame is not None:
             hand_kernel = world.kernel(rules.mode)
             if isinstance(hand_kernel, HandKernel) and hand_kernel.reads(self.layout):
                 self.kernel = hand_kernel
@@ -216,7 +216,7 @@ class Lockstep:
         self._kernel_reads = self.kernel is not None and (
             self.layout.paper_geometry or not self._full_arm
         )
-        self._body_frame = self.layout.paper_sensor_frame == "body"
+        self._body_frame = self.layout.hand_six_frame == "body"
         self._hand, self._camera, self._poses = self._poses_of(self._q)
         self.start_hand = self._hand.copy()
         self._pairs = self._pairs_of(self._q, self._poses)
@@ -279,7 +279,7 @@ class Lockstep:
         target = self.target[idx]
         if self.kernel is not None and self._kernel_reads:
             offset_cm, distance_cm = self.kernel.observe(
-                hand, camera, target, self.scene[idx], self._body_frame
+                hand, camera, target, self.scene[idx], self._body_frame, self.layout.range_cm
             )
             sensors_cm = self.layout.encode(distance_cm)
         else:
@@ -521,6 +521,7 @@ class Lockstep:
             self.rules.saturate,
             self.layout.reading == "proximity",
             self._body_frame,
+            self.layout.range_cm,
         )
         bad = np.flatnonzero(status == RUN_NONFINITE)
         if len(bad):  # the first to fail in the step loop: fewest moves, then lowest trial

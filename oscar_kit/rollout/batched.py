@@ -142,10 +142,10 @@ class BatchedBackend(RolloutBackend):
         """Whether a batch's cost under ``rules`` grows with its trials (the fused compiled
         loop, trial by trial) rather than staying nearly flat (the numpy lock-step loop,
         whose cost is mostly per move of the whole batch): splitting a batch pays only then.
-        The fused loop runs the paper's six noise-free hand sensors, along world axes or the
-        hand's frame, in either reading (:meth:`HandKernel.reads
+        The fused loop runs the paper's six noise-free hand sensors at any range, along world
+        axes or the hand's frame, in either reading (:meth:`HandKernel.reads
         <oscar_kit.world.compiled.HandKernel.reads>`)."""
-        if not self.fused or rules.sensors.paper_sensor_frame is None:
+        if not self.fused or rules.sensors.hand_six_frame is None:
             return False
         kernel = self.world.kernel(rules.mode)
         return isinstance(kernel, HandKernel) and kernel.reads(rules.sensors)

@@ -144,11 +144,13 @@ class _Observer:
         target: FloatArray,
         scene: IntArray,
         body_frame: bool = False,
+        range_cm: float | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """The capped camera-frame offsets [cm] (n, 3) and the six hand sensors' distances
         [cm] (n, 6): along world axes, or with ``body_frame`` along the hand's (camera) frame's
         axes, as :class:`~oscar_kit.world.layout.LayoutSensors` reads ``paper_camera`` (the
-        camera frame is the hand's: the hand kernel needs them on one joint, unrotated)."""
+        camera frame is the hand's: the hand kernel needs them on one joint, unrotated).
+        ``range_cm``: the sensors' range (the world's, 10 cm, if ``None``)."""
         from oscar_kit.controller import TARGET_CAP_CM
 
         n = len(hand)
@@ -166,7 +168,7 @@ class _Observer:
             self.s_half,
             self.parallel,
             self.safe_d,
-            self.range_cm,
+            self.range_cm if range_cm is None else float(range_cm),
             TARGET_CAP_CM,
             bool(body_frame),
             self.dirs,
@@ -357,6 +359,7 @@ class HandKernel(_Observer):
         saturate: bool,
         proximity: bool = False,
         body_frame: bool = False,
+        range_cm: float | None = None,
     ) -> tuple[IntArray, FloatArray]:
         """Run every trial to its end, trial *i* moved by network *i* (the fused loop).
 
@@ -364,7 +367,8 @@ class HandKernel(_Observer):
         (C-contiguous float64 / int64). Returns each trial's ``RUN_*`` end state and its last
         network outputs (n, 7). ``proximity``: the sensors read as the range minus their
         distance (the ``"proximity"`` reading of a layout with the paper's sensors);
-        ``body_frame``: along the hand's frame's axes (``paper_camera``, :meth:`observe`).
+        ``body_frame``: along the hand's frame's axes (``paper_camera``, :meth:`observe`);
+        ``range_cm``: the sensors' range (the world's, 10 cm, if ``None``).
 
         Two things differ from the step loop's arithmetic, both within rounding:
 
@@ -425,7 +429,7 @@ class HandKernel(_Observer):
             self.s_half,
             self.parallel,
             self.safe_d,
-            self.range_cm,
+            self.range_cm if range_cm is None else float(range_cm),
             TARGET_CAP_CM,
             bool(proximity),
             bool(body_frame),
@@ -436,10 +440,10 @@ class HandKernel(_Observer):
 
     def reads(self, layout: SensorLayout) -> bool:
         """Whether :meth:`observe` and :meth:`run_networks` read ``layout``'s sensors: the
-        paper's six hand sensors, noise-free, in either reading, along world axes or in the
-        hand's frame (the latter where this numpy sums
+        paper's six hand sensors, noise-free, at any range (passed as ``range_cm``), in either
+        reading, along world axes or in the hand's frame (the latter where this numpy sums
         :class:`~oscar_kit.world.layout.LayoutSensors`' rays as the kernel does)."""
-        frame = layout.paper_sensor_frame
+        frame = layout.hand_six_frame
         if frame == "body":
             return _layout_sums_match(1, np.zeros(6, dtype=np.int64), self.dirs)
         return frame == "world"

@@ -205,6 +205,12 @@ class SensorLayout:
         return site.frame if plain == PAPER_LAYOUT else None
 
     @property
+    def hand_six_frame(self) -> Frame | None:
+        """:attr:`paper_sensor_frame` at any range: the six hand sensors the compiled
+        hand-mode paths read (they take the range from the layout)."""
+        return replace(self, range_m=PAPER_LAYOUT.range_m).paper_sensor_frame
+
+    @property
     def noisy(self) -> bool:
         """Whether readings get noise or dropout."""
         return self.noise_cm > 0.0 or self.dropout > 0.0
@@ -320,6 +326,11 @@ CAMERA_PROXIMITY_LAYOUT = SensorLayout(
     "camera_proximity", (SensorSite("hand", "hand", 0.0, WORLD_SIX, "body"),), reading="proximity"
 )
 
+#: ``paper_camera`` seeing twice and three times as far: how far the hand must see to avoid
+#: what it hits at 5° a move (*beyond the paper*, which fixes 10 cm; ``recipes.md``).
+CAMERA_20CM_LAYOUT = PAPER_CAMERA_LAYOUT.replace(name="camera_20cm", range_m=0.20)
+CAMERA_30CM_LAYOUT = PAPER_CAMERA_LAYOUT.replace(name="camera_30cm", range_m=0.30)
+
 #: The shipped layouts by name.
 LAYOUTS: dict[str, SensorLayout] = {
     "paper": PAPER_LAYOUT,
@@ -328,6 +339,8 @@ LAYOUTS: dict[str, SensorLayout] = {
     "paper_camera": PAPER_CAMERA_LAYOUT,
     "paper_proximity": PAPER_PROXIMITY_LAYOUT,
     "camera_proximity": CAMERA_PROXIMITY_LAYOUT,
+    "camera_20cm": CAMERA_20CM_LAYOUT,
+    "camera_30cm": CAMERA_30CM_LAYOUT,
 }
 
 

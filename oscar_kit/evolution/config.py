@@ -198,8 +198,9 @@ class EvolutionConfig:
             paper*; 0: no reflex). It takes ``polish_trials`` trials and ``polish_popsize``
             candidates per generation, and the polish's selection trials.
         reflex_sensors: The sensor layout the reflex reads, and the network after it (a name
-            in :data:`~oscar_kit.world.layout.LAYOUTS` with the run's sensor count, range and
-            reading, e.g. ``"paper_camera"``, the hand frame); ``None``: the run's own.
+            in :data:`~oscar_kit.world.layout.LAYOUTS` with the run's sensor count and reading,
+            e.g. ``"paper_camera"``, the hand frame, or ``"camera_20cm"``, which sees 20 cm);
+            ``None``: the run's own.
         reflex_blocked: The share of the reflex's trials drawn with the box in the straight
             path of the hand.
         reflex_penalty: Subtracted from a reflex trial's fitness when it ends in a collision.

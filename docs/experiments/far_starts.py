@@ -1,0 +1,68 @@
+"""The trials a network ends 20 cm or more from the target without a collision (validation
+protocol, hand mode): how they end, how far they start, how fast the network moves there, and
+what DLS and ``joint-path`` do on the same trials.
+
+Usage: ``python docs/experiments/far_starts.py NET.npz`` (about 1 min; ``docs/recipes.md``).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import Counter
+
+import numpy as np
+
+import oscar_kit as ok
+from baselines import make_baseline
+from oscar_kit.controller import PRIMARY_STEP_DEG
+from oscar_kit.evaluation import protocol_trials, validation_targets
+from oscar_kit.scene import paper_scene
+
+#: Trials ending at least this far from the target [cm] count as far misses.
+FAR_CM = 20.0
+#: Progress over the last moves [cm] below which a trial counts as stuck.
+STUCK_CM = 2.0
+LAST_MOVES = 10
+
+
+def main(path: str) -> None:
+    net = ok.ControllerNetwork.load(path)
+    robot = ok.Oscar6()
+    trials, _ = protocol_trials(robot, 0, validation_targets())
+    tasks: dict[int, ok.ReachTask] = {}
+    far, rows = [], []
+    for t in trials:
+        if t.placement not in tasks:
+            tasks[t.placement] = ok.ReachTask(robot, paper_scene(t.placement), rules=net.rules)
+        ep = tasks[t.placement].rollout(net, t.start_q, t.target)
+        start_cm = 100.0 * float(np.linalg.norm(ep.hand[0] - t.target))
+        end_cm = 100.0 * float(np.linalg.norm(ep.hand[-1] - t.target))
+        if end_cm < FAR_CM or ep.outcome == "collision":
+            continue
+        pace = np.abs(np.diff(ep.q[:, :3], axis=0)) / np.radians(PRIMARY_STEP_DEG)
+        before = 100.0 * float(
+            np.linalg.norm(ep.hand[-min(LAST_MOVES + 1, len(ep.hand))] - t.target)
+        )
+        far.append(t)
+        rows.append((ep.outcome, start_cm, end_cm, float(pace.mean()), before - end_cm))
+    print(
+        f"{path}: {len(far)} of {len(trials)} trials end >= {FAR_CM:g} cm away without a "
+        f"collision; outcomes {dict(Counter(r[0] for r in rows))}"
+    )
+    a = np.array([r[1:] for r in rows])
+    print(
+        f"start: median {np.median(a[:, 0]):.0f} cm; end: median {np.median(a[:, 1]):.0f} cm; "
+        f"pace: median {100 * np.median(a[:, 2]):.0f}% of the full step; stuck (< {STUCK_CM:g} "
+        f"cm over the last {LAST_MOVES} moves): {100 * np.mean(a[:, 3] < STUCK_CM):.0f}%"
+    )
+    for name in ("dls", "joint-path"):
+        controller = make_baseline(name, robot)
+        ends = [tasks[t.placement].rollout(controller, t.start_q, t.target) for t in far]
+        within = np.mean(
+            [np.linalg.norm(e.hand[-1] - t.target) < 0.10 for e, t in zip(ends, far, strict=True)]
+        )
+        print(f"{name} on these trials: within 10 cm {100 * within:.0f}%")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])

@@ -234,17 +234,15 @@ _REFLEX_KNOBS = (
     ),
     Knob(
         "reflex_sensors",
-        "camera_20cm",
-        "beyond the paper",
-        "the reflex turns the six hand sensors to the hand's frame (within the paper: it names "
-        "them 'in back of, in front of, to the left of, to the right of, above, and below the end "
+        "paper_camera",
+        "within the paper",
+        "the reflex turns the six hand sensors to the hand's frame: the paper names them "
+        "'in back of, in front of, to the left of, to the right of, above, and below the end "
         "effector' and leaves their frame open; the design puts them on world axes, where the "
-        "same reflex left collisions at 11.7 +- 0.7%, 5 seeds, docs/recipes.md), and they see "
-        "20 cm instead of the paper's 10 (beyond it; most hits left after a 10 cm reflex were "
-        "blind): on "
-        "the reproduction's primaries 0-4 (1,000 generations, paired) collisions on the "
-        "validation protocol fell from 4.9 +- 1.0% to 3.9 +- 0.8% and reaching from 84.0% to "
-        "83.3%, in every seed; 30 cm did worse (docs/recipes.md).",
+        "same reflex left collisions at 11.7 +- 0.7% (5 seeds, docs/recipes.md). Seeing 20 cm "
+        "instead of 10 (camera_20cm) was measured over 10 runs and not adopted: the primary "
+        "traded 0.9 points of reaching for 0.9 fewer collisions, and the secondary, which reads "
+        "the primary's layout, ended 1.63 cm from the target instead of 0.74.",
     ),
     Knob(
         "reflex_blocked",
@@ -286,10 +284,10 @@ RECIPES: dict[str, Recipe] = {
                     SECONDARY_POLISH,
                     Knob(
                         "sensors",
-                        "camera_20cm",
-                        "beyond the paper",
-                        "the secondary reads the sensors the primary's reflex turned them to "
-                        "(a two-stage controller runs both under one layout).",
+                        "paper_camera",
+                        "within the paper",
+                        "the secondary reads the sensors in the frame the primary's reflex "
+                        "turned them to (a two-stage controller runs both under one layout).",
                     ),
                     Knob("reflex_generations", 0, "paper", "the reflex is a primary stage."),
                 ),

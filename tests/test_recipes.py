@@ -34,12 +34,12 @@ def test_default_recipe_and_overrides() -> None:
     assert recipe_config("default").polish_generations == 600
     assert default.polish_generations == 0
     assert recipe_config("paper").polish_generations == 0
-    # Hand mode: the reflex turns the primary's sensors to the hand frame (20 cm), and the secondary
+    # Hand mode: the reflex turns the primary's sensors to the hand frame, and the secondary
     # reads them there; other sensors asked for are the reflex's too.
     hand = recipe_config("default")
-    assert hand.reflex_generations == 1000 and hand.reflex_sensors == "camera_20cm"
+    assert hand.reflex_generations == 1000 and hand.reflex_sensors == "paper_camera"
     assert recipe_config("default", stage="secondary", primary_path="p.npz").sensors == (
-        "camera_20cm"
+        "paper_camera"
     )
     assert default.reflex_generations == 0 and default.sensors == "paper"
     arm = recipe_config("default", sensors="arm")

@@ -69,8 +69,7 @@ print("best network from generation", best.metadata["generation"], "saved in", o
 # 10 cm over 5 seeds). Then a *reflex* stage teaches the primary to avoid: CMA-ES adapts only
 # its sensor weights, so that wherever no sensor sees anything the network moves as before, on
 # trials of which half have the box in the way, with the sensors turned to the hand's frame
-# and seeing 20 cm instead of 10 (`oscar_kit.evolution.reflex`; `docs/recipes.md` has their
-# measured effect).
+# (`oscar_kit.evolution.reflex`; `docs/recipes.md` has its measured effect).
 
 # %%
 for knob in get_recipe("default").knobs:

@@ -79,6 +79,8 @@ class Observation:
         move: Number of moves made so far in this trial.
         camera_rotation: Orientation of the end-effector camera frame in the world (3x3,
             columns = camera axes); the identity gives world-axis offsets.
+        joints_rad: The controlled joints' angles [rad] when the task's sensor layout has
+            ``joint_inputs`` (network inputs 10-12), else empty.
     """
 
     q: FloatArray
@@ -87,6 +89,7 @@ class Observation:
     sensors_cm: FloatArray
     move: int
     camera_rotation: FloatArray = field(default_factory=lambda: np.eye(3))
+    joints_rad: FloatArray = field(default_factory=lambda: np.empty(0))
 
     @property
     def offset_camera_m(self) -> FloatArray:
@@ -101,8 +104,9 @@ class Observation:
 
     @property
     def vector(self) -> FloatArray:
-        """The network inputs: capped offset [cm] then the sensors [cm] (9 for the paper)."""
-        return np.concatenate([self.offset_cm, self.sensors_cm])
+        """The network inputs: capped offset [cm], the sensors [cm], then the joint angles
+        [rad] if the layout reads them (9 for the paper)."""
+        return np.concatenate([self.offset_cm, self.sensors_cm, self.joints_rad])
 
     @property
     def distance_m(self) -> float:

@@ -245,7 +245,8 @@ class ControllerNetwork:
 
     @property
     def n_inputs(self) -> int:
-        """Number of inputs: 3 offset components and the layout's sensors (9 for the paper)."""
+        """Number of inputs: 3 offset components, the layout's sensors and its joint angles if
+        it reads them (9 for the paper)."""
         return self.layout.n_inputs
 
     @property
@@ -264,9 +265,9 @@ class ControllerNetwork:
         arr = np.asarray(x, dtype=np.float64)
         if arr.shape[-1:] != (self.n_inputs,):
             raise InvalidArgument(
-                f"network inputs must have last dimension {self.n_inputs} (3 offsets and the "
-                f"{self.layout.n_sensors} sensors of layout {self.layout.name!r}), got "
-                f"{arr.shape}"
+                f"network inputs must have last dimension {self.n_inputs} (3 offsets, the "
+                f"{self.layout.n_sensors} sensors of layout {self.layout.name!r}"
+                f"{' and 3 joint angles' if self.layout.joint_inputs else ''}), got {arr.shape}"
             )
         return forward(self.w_in, self.w_out, arr)
 

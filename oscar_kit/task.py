@@ -144,7 +144,7 @@ class ReachTask:
         q_ro.setflags(write=False)
         poses = self.world.contacts(self.mode).body_poses(q_ro[None, :], camera=True)
         hand = poses.translation[0, self.world.contacts(self.mode).hand_body()].copy()
-        layout = self.rules.sensors.without_noise()
+        layout = self.rules.sensors.without_noise().range_sensors()
         if layout.is_paper:
             sensors = self.world.sensors.read_cm(hand[None, :], _SCENE0)[0]
         else:
@@ -157,7 +157,10 @@ class ReachTask:
         rotation = poses.camera_rotation
         if rotation is None:  # body_poses(camera=True) always has it
             raise InvalidArgument("camera rotations are needed for the target offset")
-        return Observation(q_ro, hand, target, sensors, move, np.asfortranarray(rotation[0]))
+        joints = q_ro[self._ctrl] if self.rules.sensors.joint_inputs else np.empty(0)
+        return Observation(
+            q_ro, hand, target, sensors, move, np.asfortranarray(rotation[0]), joints
+        )
 
     def apply(self, q: FloatArray, dq: FloatArray) -> FloatArray:
         """The configuration a move of the controlled joints by ``dq`` [rad] asks for: ``q`` plus
@@ -252,6 +255,7 @@ class ReachTask:
                 seen.sensors_cm[0],
                 int(seen.moves[0]),
                 np.asfortranarray(seen.camera_rotation[0]),
+                seen.joints_rad[0].copy(),
             )
             action = validate_action(act(obs), n_ctrl, self.step_limit_rad)
             if action.stop:

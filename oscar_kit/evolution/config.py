@@ -92,21 +92,26 @@ def _check_integer(name: str, value: object, minimum: int) -> None:
 
 def check_reflex_layout(layout: SensorLayout, network: SensorLayout) -> SensorLayout:
     """``layout`` if a network reading ``network`` can be taught a reflex under it: the same
-    sensor count and reading, any range. A longer or shorter range keeps free space as it was:
-    under ``"distance"`` the reflex first scales the network's sensor weights by the ratio of
-    the ranges, so that clear sensors feed every hidden unit what they fed it before; under
-    ``"proximity"`` a clear sensor reads 0 at any range.
+    sensor count and reading (and joint inputs, or none), any range. A longer or shorter
+    range keeps free space as it was: under ``"distance"`` the reflex first scales the
+    network's sensor weights by the ratio of the ranges, so that clear sensors feed every
+    hidden unit what they fed it before; under ``"proximity"`` a clear sensor reads 0 at any
+    range.
 
     Raises:
         InvalidArgument: They differ in count or reading (the message names both).
     """
-    mine = (layout.n_inputs, layout.reading)
-    if mine != (network.n_inputs, network.reading):
+
+    def shape(x: SensorLayout) -> str:
+        joints = ", joint angles" if x.joint_inputs else ""
+        return f"{x.n_sensors} sensors, {x.reading!r}{joints}"
+
+    mine = (layout.n_sensors, layout.reading, layout.joint_inputs)
+    if mine != (network.n_sensors, network.reading, network.joint_inputs):
         raise InvalidArgument(
-            f"reflex_sensors {layout.name!r} ({layout.n_inputs} inputs, {layout.reading!r}) "
-            f"must have the network's sensor count and reading ({network.name!r}: "
-            f"{network.n_inputs} inputs, {network.reading!r}); set reflex_sensors to such a "
-            "layout, or reflex_generations=0"
+            f"reflex_sensors {layout.name!r} ({shape(layout)}) must have the network's sensor "
+            f"count, reading and joint inputs ({network.name!r}: {shape(network)}); set "
+            "reflex_sensors to such a layout, or reflex_generations=0"
         )
     return layout
 

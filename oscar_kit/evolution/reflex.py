@@ -62,8 +62,6 @@ _COLLISION = OUTCOMES.index("collision")
 #: Candidate draws per blocked trial after which the reflex gives up (one in eight natural
 #: draws has the box in the way).
 _MAX_DRAWS_PER_TRIAL = 1000
-#: The network's inputs before its sensors: the target offset's three components.
-_N_OFFSET = 3
 
 
 def reflex_layout(config: EvolutionConfig, start: ControllerNetwork) -> SensorLayout:
@@ -117,16 +115,19 @@ class Reflex(Polish):
                 config.scenes,
             )
         w_in, w_out = start.w_in / start.input_scale, start.w_out / start.output_scale
+        cols = layout.sensor_columns
         if layout.reading == "distance" and layout.range_cm != start.layout.range_cm:
             w_in = w_in.copy()  # a clear sensor reads the new range: the same sums as before
-            w_in[:, _N_OFFSET:] *= start.layout.range_cm / layout.range_cm
+            w_in[:, cols] *= start.layout.range_cm / layout.range_cm
         meta = {**start.metadata, "sensors": layout.to_dict()}
         dense = ControllerNetwork.from_matrices(w_in, w_out, start.stage, meta)
         dense = ControllerNetwork(
             dense.labels, dense.weights, start.stage, meta, start.input_scale, start.output_scale
         )
         self._w_in, self._w_out = w_in, w_out
-        n_sensors = layout.n_inputs - _N_OFFSET
+        #: The sensor columns of w_in (the joint angles after them, if any, stay as they are).
+        self._cols = cols
+        n_sensors = layout.n_sensors
         #: The unit all-clear reading (None under "proximity": 0 when clear).
         self._clear = (
             None if layout.reading == "proximity" else np.full(n_sensors, 1.0 / np.sqrt(n_sensors))
@@ -148,12 +149,12 @@ class Reflex(Polish):
 
     def start_point(self) -> FloatArray:
         """The start network's sensor-to-hidden weights (16 x sensors), flat."""
-        return self._w_in[:, _N_OFFSET:].ravel().copy()
+        return self._w_in[:, self._cols].ravel().copy()
 
     def sensor_weights(self, points: FloatArray) -> FloatArray:
         """The sensor weights of search points (rows): the start's, moved by the points'
         step across the all-clear reading only. Shape (points, 16, sensors)."""
-        start = self._w_in[:, _N_OFFSET:]
+        start = self._w_in[:, self._cols]
         step = np.asarray(points, dtype=np.float64).reshape(-1, *start.shape) - start
         if self._clear is not None:
             step = step - (step @ self._clear)[..., None] * self._clear
@@ -162,13 +163,13 @@ class Reflex(Polish):
     def _matrices(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
         sensors = self.sensor_weights(points)
         w_in = np.repeat(self._w_in[None], len(sensors), axis=0)
-        w_in[:, :, _N_OFFSET:] = sensors
+        w_in[:, :, self._cols] = sensors
         w_out = np.broadcast_to(self._w_out, (len(sensors), *self._w_out.shape))
         return w_in * self.start.input_scale, w_out * self.start.output_scale
 
     def network(self, point: FloatArray, metadata: dict[str, Any]) -> ControllerNetwork:
         w_in = self._w_in.copy()
-        w_in[:, _N_OFFSET:] = self.sensor_weights(point)[0]
+        w_in[:, self._cols] = self.sensor_weights(point)[0]
         s = self.start
         dense = ControllerNetwork.from_matrices(w_in, self._w_out, s.stage, metadata)
         return ControllerNetwork(

@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from oscar_kit.collision import Contact
-from oscar_kit.controller import N_INPUTS, camera_offsets_m, capped_offsets_cm
+from oscar_kit.controller import camera_offsets_m, capped_offsets_cm
 from oscar_kit.errors import ControllerError, InvalidArgument, InvalidConfiguration
 from oscar_kit.network import N_OUTPUTS
 from oscar_kit.reach.episode import Episode
@@ -56,7 +56,7 @@ from oscar_kit.world.compiled import (
     decide_inputs,
 )
 from oscar_kit.world.contacts import BodyPoses, check_scene_index, concat_poses
-from oscar_kit.world.layout import PAPER_LAYOUT, add_noise, trial_noise_keys
+from oscar_kit.world.layout import N_JOINT_INPUTS, PAPER_LAYOUT, add_noise, trial_noise_keys
 from oscar_kit.world.model import World
 from oscar_kit.world.motion import ALLOWED, apply_moves
 
@@ -77,7 +77,10 @@ class MoveInputs:
         target: Targets [m], (m, 3).
         camera_rotation: Camera frames (columns = camera axes), (m, 3, 3).
         offset_cm: Target − hand in the camera frame [cm], capped to ±10, (m, 3).
-        sensors_cm: The six hand sensors [cm], (m, 6).
+        sensors_cm: The layout's range sensors [cm], (m, sensors) (the paper's: the six
+            hand sensors).
+        joints_rad: The controlled joints' angles [rad], (m, 3), under a layout with
+            ``joint_inputs``; else (m, 0).
     """
 
     trial: IntArray
@@ -88,14 +91,16 @@ class MoveInputs:
     camera_rotation: FloatArray
     offset_cm: FloatArray
     sensors_cm: FloatArray
+    joints_rad: FloatArray
 
     def __len__(self) -> int:
         return len(self.trial)
 
     @property
     def vector(self) -> FloatArray:
-        """The paper's 9 network inputs per row: capped offset [cm], then the sensors [cm]."""
-        return np.concatenate([self.offset_cm, self.sensors_cm], axis=1)
+        """The network inputs per row: capped offset [cm], the sensors [cm], then the joint
+        angles [rad] if the layout reads them (the paper's 9 inputs: no joints)."""
+        return np.concatenate([self.offset_cm, self.sensors_cm, self.joints_rad], axis=1)
 
 
 def check_starts(
@@ -195,6 +200,11 @@ class Lockstep:
         self._q = q0.copy()
         #: The sensors the controllers read.
         self.layout = rules.sensors
+        if self.layout.joint_inputs and len(self._ctrl) != N_JOINT_INPUTS:
+            raise InvalidArgument(
+                f"sensor layout {self.layout.name!r} reads {N_JOINT_INPUTS} joint angles, but "
+                f"the robot controls {len(self._ctrl)} joints: use a layout without joint_inputs"
+            )
         self._noise_keys = (
             trial_noise_keys(self.layout, q0, target, sc) if self.layout.noisy else []
         )
@@ -294,6 +304,7 @@ class Lockstep:
             camera_rotation=camera,
             offset_cm=offset_cm,
             sensors_cm=sensors_cm,
+            joints_rad=q[:, self._ctrl] if self.layout.joint_inputs else np.empty((len(q), 0)),
         )
 
     def _sensors_cm(self, idx: IntArray, q: FloatArray, hand: FloatArray) -> FloatArray:
@@ -309,7 +320,7 @@ class Lockstep:
         reader = self.world.layout_reader(layout)
         if reader is not None:  # compiled, equal to LayoutSensors bit for bit
             clean = reader.read_cm(q, scene)
-        elif layout.without_noise() == PAPER_LAYOUT:
+        elif layout.without_noise().range_sensors() == PAPER_LAYOUT:
             clean = self.world.sensors.read_cm(hand, scene)
         else:
             poses = self.world.contacts("full_arm").body_poses(q)
@@ -497,7 +508,7 @@ class Lockstep:
             return self._finish_in_lockstep(kernel, w_in, w_out)
         if not isinstance(kernel, HandKernel) or self.record or self._camera is None:
             return False
-        if w_in.ndim != 3 or w_in.shape[0] != n or w_in.shape[2] != N_INPUTS:
+        if w_in.ndim != 3 or w_in.shape[0] != n or w_in.shape[2] != self.layout.n_inputs:
             return False
         if w_out.shape != (n, N_OUTPUTS, w_in.shape[1]):
             return False
@@ -522,6 +533,7 @@ class Lockstep:
             self.layout.reading == "proximity",
             self._body_frame,
             self.layout.range_cm,
+            self.layout.joint_inputs,
         )
         bad = np.flatnonzero(status == RUN_NONFINITE)
         if len(bad):  # the first to fail in the step loop: fewest moves, then lowest trial

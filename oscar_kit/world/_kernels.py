@@ -643,12 +643,14 @@ def _run_networks(
     body_frame: bool,
     s_dirs: FloatArray,
     s_radius: float,
+    joint_inputs: bool,
 ) -> None:
     """Run trials ``todo`` to their ends with their networks; ``status`` gets each end.
 
     Per trial and move: observe (the sensors along world axes, or with ``body_frame`` along
     ``s_dirs`` in the hand's frame from a sphere of ``s_radius`` [m]; read as ``range_cm`` minus
-    their distance if ``proximity``, the layout reading of ``SensorLayout.encode``), the
+    their distance if ``proximity``, the layout reading of ``SensorLayout.encode``; then the
+    controlled joints' angles [rad] if ``joint_inputs``), the
     network's forward pass (inputs summed in order), the action rule of ``decode_actions``,
     the move and its check, with the sphere-box contact decided in closed form.
     """
@@ -714,6 +716,9 @@ def _run_networks(
             if proximity:
                 for d in range(6):
                     x_sensors[d] = range_cm - x_sensors[d]
+            if joint_inputs:
+                for k in range(nc):
+                    x[9 + k] = q_t[ctrl[k]]
             decided = _decide_row(w1, w2, x, hid, out, nc, step_rad, dq)
             if decided != RUN_MOVE:
                 status[t] = decided

@@ -360,6 +360,7 @@ class HandKernel(_Observer):
         proximity: bool = False,
         body_frame: bool = False,
         range_cm: float | None = None,
+        joint_inputs: bool = False,
     ) -> tuple[IntArray, FloatArray]:
         """Run every trial to its end, trial *i* moved by network *i* (the fused loop).
 
@@ -368,7 +369,9 @@ class HandKernel(_Observer):
         network outputs (n, 7). ``proximity``: the sensors read as the range minus their
         distance (the ``"proximity"`` reading of a layout with the paper's sensors);
         ``body_frame``: along the hand's frame's axes (``paper_camera``, :meth:`observe`);
-        ``range_cm``: the sensors' range (the world's, 10 cm, if ``None``).
+        ``range_cm``: the sensors' range (the world's, 10 cm, if ``None``); ``joint_inputs``:
+        the networks also read the controlled joints' angles [rad], after the sensors (12
+        inputs).
 
         Two things differ from the step loop's arithmetic, both within rounding:
 
@@ -386,6 +389,12 @@ class HandKernel(_Observer):
         from oscar_kit.controller import TARGET_CAP_CM
 
         n = len(q)
+        n_in = 9 + (len(self.ctrl) if joint_inputs else 0)
+        if np.ndim(w_in) != 3 or np.shape(w_in)[2] != n_in:
+            raise InvalidArgument(
+                f"the fused loop runs networks of {n_in} inputs here, w_in (n, hidden, "
+                f"{n_in}); got w_in of shape {np.shape(w_in)}"
+            )
         status = np.zeros(n, dtype=np.int64)
         outputs = np.zeros((n, w_out.shape[1]))
         _k()._run_networks(
@@ -435,6 +444,7 @@ class HandKernel(_Observer):
             bool(body_frame),
             self.dirs,
             self.hand_radius_m,
+            bool(joint_inputs),
         )
         return status, outputs
 

@@ -42,6 +42,8 @@ from oscar_kit.world.sensors import (
 )
 
 FloatArray = npt.NDArray[np.float64]
+#: Joint angles a layout with ``joint_inputs`` adds to the inputs: the controlled joints 1-3.
+N_JOINT_INPUTS = 3
 IntArray = npt.NDArray[np.int64]
 Frame = Literal["world", "body"]
 Reading = Literal["distance", "proximity"]
@@ -135,6 +137,7 @@ class SensorLayout:
     dropout: float = 0.0
     seed: int = 0
     reading: Reading = "distance"
+    joint_inputs: bool = False
     _names: tuple[str, ...] = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -152,6 +155,8 @@ class SensorLayout:
             raise InvalidArgument(f"seed must be an integer >= 0, got {self.seed!r}")
         if self.reading not in READINGS:
             raise UnknownName("sensor reading", self.reading, list(READINGS))
+        if not isinstance(self.joint_inputs, bool):
+            raise InvalidArgument(f"joint_inputs must be True or False, got {self.joint_inputs!r}")
         names: list[str] = []
         for site in self.sites:
             if site.body == "hand" and site.directions == WORLD_SIX and site.frame == "world":
@@ -167,9 +172,20 @@ class SensorLayout:
         return sum(len(s.directions) for s in self.sites)
 
     @property
+    def n_joint_inputs(self) -> int:
+        """Joint angles the controllers read (:attr:`joint_inputs`): 3 or 0."""
+        return N_JOINT_INPUTS if self.joint_inputs else 0
+
+    @property
     def n_inputs(self) -> int:
-        """Network inputs under this layout: the 3 offset components, then the sensors."""
-        return 3 + self.n_sensors
+        """Network inputs under this layout: the 3 offset components, the sensors, then the
+        joint angles if :attr:`joint_inputs`."""
+        return 3 + self.n_sensors + self.n_joint_inputs
+
+    @property
+    def sensor_columns(self) -> slice:
+        """The network inputs that are range sensors: ``slice(3, 3 + n_sensors)``."""
+        return slice(3, 3 + self.n_sensors)
 
     @property
     def sensor_names(self) -> tuple[str, ...]:
@@ -200,6 +216,7 @@ class SensorLayout:
             self.without_noise(),
             name=PAPER_LAYOUT.name,
             reading="distance",
+            joint_inputs=False,
             sites=(replace(site, frame="world"),),
         )
         return site.frame if plain == PAPER_LAYOUT else None
@@ -207,7 +224,8 @@ class SensorLayout:
     @property
     def hand_six_frame(self) -> Frame | None:
         """:attr:`paper_sensor_frame` at any range: the six hand sensors the compiled
-        hand-mode paths read (they take the range from the layout)."""
+        hand-mode paths read (they take the range from the layout, and append the joint
+        angles themselves if :attr:`joint_inputs`)."""
         return replace(self, range_m=PAPER_LAYOUT.range_m).paper_sensor_frame
 
     @property
@@ -230,6 +248,10 @@ class SensorLayout:
     def without_noise(self) -> SensorLayout:
         """The same sensors, noise-free."""
         return replace(self, noise_cm=0.0, dropout=0.0, seed=0)
+
+    def range_sensors(self) -> SensorLayout:
+        """The same range sensors without the joint inputs (what a sensor reader reads)."""
+        return replace(self, joint_inputs=False) if self.joint_inputs else self
 
     def replace(self, **changes: Any) -> SensorLayout:
         """This layout with some settings changed (e.g. ``noise_cm=1.0, dropout=0.05``)."""
@@ -256,6 +278,7 @@ class SensorLayout:
             "seed": self.seed,
             # Written only when not the paper's, so older layouts' dicts stay as they were.
             **({"reading": self.reading} if self.reading != "distance" else {}),
+            **({"joint_inputs": True} if self.joint_inputs else {}),
         }
 
     @classmethod
@@ -280,6 +303,7 @@ class SensorLayout:
                 float(data.get("dropout", 0.0)),
                 int(data.get("seed", 0)),
                 data.get("reading", "distance"),
+                data.get("joint_inputs", False),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidArgument(f"not a sensor layout: {exc}") from exc
@@ -331,6 +355,13 @@ CAMERA_PROXIMITY_LAYOUT = SensorLayout(
 CAMERA_20CM_LAYOUT = PAPER_CAMERA_LAYOUT.replace(name="camera_20cm", range_m=0.20)
 CAMERA_30CM_LAYOUT = PAPER_CAMERA_LAYOUT.replace(name="camera_30cm", range_m=0.30)
 
+#: The paper's six hand sensors and the three controlled joints' angles: 12 inputs (*beyond
+#: the paper*; the "extra inputs" of ``docs/recipes.md``, for the far starts).
+PAPER_JOINTS_LAYOUT = PAPER_LAYOUT.replace(name="paper_joints", joint_inputs=True)
+#: ``paper_camera`` and the three controlled joints' angles (the reflex's layout after a
+#: ``paper_joints`` primary).
+CAMERA_JOINTS_LAYOUT = PAPER_CAMERA_LAYOUT.replace(name="camera_joints", joint_inputs=True)
+
 #: The shipped layouts by name.
 LAYOUTS: dict[str, SensorLayout] = {
     "paper": PAPER_LAYOUT,
@@ -341,6 +372,8 @@ LAYOUTS: dict[str, SensorLayout] = {
     "camera_proximity": CAMERA_PROXIMITY_LAYOUT,
     "camera_20cm": CAMERA_20CM_LAYOUT,
     "camera_30cm": CAMERA_30CM_LAYOUT,
+    "paper_joints": PAPER_JOINTS_LAYOUT,
+    "camera_joints": CAMERA_JOINTS_LAYOUT,
 }
 
 
@@ -492,6 +525,7 @@ __all__ = [
     "ACROSS_FOUR",
     "ARM_LAYOUT",
     "LAYOUTS",
+    "N_JOINT_INPUTS",
     "PAPER_20CM_LAYOUT",
     "PAPER_LAYOUT",
     "WORLD_SIX",

@@ -311,6 +311,64 @@ def test_proximity_on_every_back_end(robot, mode) -> None:
     assert not np.array_equal(other.final_q, serial.final_q)
 
 
+@pytest.mark.parametrize("mode", ["hand", "full_arm"])
+def test_joint_inputs_on_every_back_end(robot, mode) -> None:
+    """``paper_joints``: the controllers read the controlled joints' angles after the six
+    sensors; the step loops agree bit for bit, the compiled ones to rounding, networks that
+    ignore the angles move as the paper's 9-input ones, and the angles change what others do."""
+    from oscar_kit.bench.workloads import moving_networks, protocol_batch
+    from oscar_kit.reach.engine import Lockstep
+    from oscar_kit.rollout import SerialBackend
+
+    layout = get_layout("paper_joints")
+    assert (layout.n_inputs, layout.n_sensors, layout.sensor_columns) == (12, 6, slice(3, 9))
+    assert get_layout(layout.to_dict()) == layout and "joint_inputs" not in PAPER_LAYOUT.to_dict()
+    trials = protocol_batch(robot, seed=0).take(np.arange(0, 587, 5))
+    rules = ReachRules(mode=mode, sensors=layout)
+    world = World(robot, ok.paper_scenes())
+    seen = Lockstep(world, rules, trials.start_q, trials.target, trials.placement).inputs()
+    np.testing.assert_array_equal(seen.vector[:, 9:], trials.start_q[:, :3])
+    paper = Lockstep(
+        world, ReachRules(mode=mode), trials.start_q, trials.target, trials.placement
+    ).inputs()
+    np.testing.assert_array_equal(seen.vector[:, :9], paper.vector)
+
+    w9, w_out = moving_networks(np.random.default_rng(3), len(trials))
+    joints = np.random.default_rng(4).normal(0.0, 1.0, size=(len(trials), 16, 3))
+    w_in = np.concatenate([w9, joints], axis=2)
+    serial = SerialBackend(robot).run(w_in, w_out, trials, rules)
+    step = BatchedBackend(robot, fused=False).run(w_in, w_out, trials, rules)
+    for f in ("outcome", "moves", "final_q", "score"):
+        np.testing.assert_array_equal(getattr(step, f), getattr(serial, f), err_msg=f)
+    assert (
+        len(equal_to_rounding(BatchedBackend(robot).run(w_in, w_out, trials, rules), serial)) == 0
+    )
+    blind = np.concatenate([w9, np.zeros_like(joints)], axis=2)
+    nine = BatchedBackend(robot).run(w9, w_out, trials, ReachRules(mode=mode))
+    assert len(equal_to_rounding(BatchedBackend(robot).run(blind, w_out, trials, rules), nine)) == 0
+    assert not np.array_equal(serial.final_q, nine.final_q)
+    with pytest.raises(ok.OscarError, match="12"):
+        BatchedBackend(robot).run(w9, w_out, trials, rules)
+
+
+def test_joint_inputs_in_the_one_arm_api_and_the_env(robot) -> None:
+    from oscar_kit.env import OscarReachEnv
+
+    rules = ReachRules(sensors="paper_joints")
+    task = ok.ReachTask(robot, ok.paper_scene(0), rules=rules)
+    q = robot.neutral()
+    q[:3] = (0.3, -0.4, 0.5)
+    obs = task.observe(q, np.array([0.5, 0.1, 0.4]), 0)
+    assert obs.vector.shape == (12,)
+    np.testing.assert_array_equal(obs.vector[9:], q[:3])
+    plain = ok.ReachTask(robot, ok.paper_scene(0)).observe(q, np.array([0.5, 0.1, 0.4]), 0)
+    np.testing.assert_array_equal(obs.vector[:9], plain.vector)
+    env = OscarReachEnv(rules=rules, robot=robot)
+    seen, _ = env.reset(seed=2)
+    assert env.observation_space.shape == (12,) and env.observation_space.contains(seen)
+    np.testing.assert_allclose(seen[9:], env._q[:3], atol=1e-6)
+
+
 def test_the_hand_kernel_reads_the_paper_sensors_in_either_frame(robot) -> None:
     """``paper_camera`` and ``camera_proximity`` on the compiled hand move: what the trials see
     is numpy's bit for bit, step by step; noisy layouts and other sensors stay on numpy."""
@@ -328,6 +386,8 @@ def test_the_hand_kernel_reads_the_paper_sensors_in_either_frame(robot) -> None:
         "camera_proximity": "body",
         "camera_20cm": None,
         "camera_30cm": None,
+        "paper_joints": "world",
+        "camera_joints": "body",
     }
     # The compiled hand paths read the six hand sensors at any range (passed to the kernel).
     six = {name: layout.hand_six_frame for name, layout in LAYOUTS.items()}

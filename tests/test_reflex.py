@@ -264,3 +264,28 @@ def test_two_stages_of_other_sensors_are_refused(robot) -> None:
     )
     both = TwoStageController(turned, same)  # one layout: fine, and replayed under it
     assert both.rules is not None and both.rules.sensors.name == "paper_camera"
+
+
+def test_joint_inputs_are_held_like_the_offsets(robot, tmp_path):
+    """Under a layout with joint angles the reflex adapts the sensor columns only: the offset
+    and joint-angle weights stay the start's, free space is left alone, and the trials read
+    the reflex's layout; a reflex layout without the joints is refused."""
+    start = _network(7, "paper_joints")
+    cfg = _config(sensors="paper_joints", reflex_sensors="camera_joints")
+    run = EvolutionRun(cfg, tmp_path, robot=robot, progress=False)
+    reflex = Reflex(cfg, run.runner, start, run.fitness, tmp_path)
+    rng = np.random.default_rng(3)
+    points = reflex.start_point() + rng.normal(size=(4, reflex.start_point().size))
+    assert reflex.start_point().size == 16 * 6
+    w_in, _ = reflex._matrices(points)
+    np.testing.assert_array_equal(w_in[:, :, :3], np.broadcast_to(start.w_in[:, :3], (4, 16, 3)))
+    np.testing.assert_array_equal(w_in[:, :, 9:], np.broadcast_to(start.w_in[:, 9:], (4, 16, 3)))
+    assert not np.allclose(w_in[:, :, 3:9], start.w_in[:, 3:9])
+    free = np.concatenate([_inputs(rng, 10.0), rng.uniform(-2.0, 2.0, size=(50, 3))], axis=1)
+    for i in range(len(points)):
+        np.testing.assert_allclose(
+            forward(w_in[i], start.w_out, free), forward(start.w_in, start.w_out, free), atol=1e-12
+        )
+    assert reflex.runner.rules.sensors.name == "camera_joints"
+    with pytest.raises(InvalidArgument, match="joint angles"):
+        Reflex(_config(sensors="paper_joints"), run.runner, start, run.fitness, tmp_path)

@@ -62,6 +62,7 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "common_trials": False,
     "fitness": "score",
     "collision_penalty": 0.0,
+    "fitness_eps_cm": 1.0,
     "blocked_trials": 0,
     "select_on": "test",
     "sensors": "paper",
@@ -160,6 +161,10 @@ class EvolutionConfig:
             distance covered) or ``"log_distance"`` (*beyond the paper*:
             ``log((d_start + 1 cm) / (d_final + 1 cm))``, which rewards every halving of the
             distance alike, so the last 10 cm weigh as much as the approach does).
+        fitness_eps_cm: The distance added to both ends of the log-distance fitness [cm]
+            (*beyond the paper*, as that fitness is). 1 cm (the default) rewards every halving
+            alike down to about 1 cm; 10 cm rewards little inside about 10 cm, the primary's
+            goal, so the far trials weigh more against precision near the target.
         collision_penalty: Subtracted from a training trial's fitness when it ends in a
             collision (*beyond the paper*, whose fitness is the score alone; 0 = the paper).
         blocked_trials: With ``common_trials``, how many of the ``trials_per_network`` common
@@ -230,6 +235,7 @@ class EvolutionConfig:
     common_trials: bool = False
     fitness: FitnessRule = "score"
     collision_penalty: float = 0.0
+    fitness_eps_cm: float = LOG_DISTANCE_EPS_CM
     blocked_trials: int = 0
     select_on: SelectOn = "test"
     sensors: str = "paper"
@@ -304,6 +310,14 @@ class EvolutionConfig:
         if not (math.isfinite(penalty) and penalty >= 0.0):
             raise InvalidArgument(f"collision_penalty must be a number >= 0, got {penalty!r}")
         object.__setattr__(self, "collision_penalty", float(penalty))
+        eps = self.fitness_eps_cm
+        if (
+            isinstance(eps, bool)
+            or not isinstance(eps, int | float)
+            or not (math.isfinite(eps) and eps > 0.0)
+        ):
+            raise InvalidArgument(f"fitness_eps_cm must be a number > 0 [cm], got {eps!r}")
+        object.__setattr__(self, "fitness_eps_cm", float(eps))
         from oscar_kit.scene_gen import BENCHMARKS
 
         check_choice("scene set", self.scenes, ("paper", *sorted(BENCHMARKS)))

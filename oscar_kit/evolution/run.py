@@ -27,7 +27,7 @@ from oscar_kit.errors import (
     WorkerLost,
 )
 from oscar_kit.evaluation import Report
-from oscar_kit.evolution.config import LOG_DISTANCE_EPS_CM, EvolutionConfig
+from oscar_kit.evolution.config import EvolutionConfig
 from oscar_kit.evolution.polish import Polish
 from oscar_kit.evolution.reflex import Reflex
 from oscar_kit.evolution.trials import (
@@ -248,7 +248,7 @@ class EvolutionRun:
         k = cfg.trials_per_network if per_network is None else per_network
         score = train.score
         if cfg.fitness == "log_distance":
-            eps = LOG_DISTANCE_EPS_CM
+            eps = cfg.fitness_eps_cm
             score = np.log((train.start_distance_cm + eps) / (train.final_distance_cm + eps))
         collided = train.outcome == OUTCOMES.index("collision")
         if cfg.collision_voids:

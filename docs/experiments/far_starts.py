@@ -1,5 +1,6 @@
 """The trials a network ends 20 cm or more from the target without a collision (validation
-protocol, hand mode): how they end, how far they start, how fast the network moves there, and
+protocol, hand mode): how they end, how far they start, where they end (the base's turn left,
+the radial and height offsets, the upper arm's angle), how fast the network moves there, and
 what DLS and ``joint-path`` do on the same trials; and whether pace is what they lack: the
 network with every move made at the full 5° (each joint's direction kept) wherever a capped
 offset component reads ±10 cm, on these trials and on all.
@@ -52,7 +53,7 @@ def main(path: str) -> None:
     robot = ok.Oscar6()
     trials, _ = protocol_trials(robot, 0, validation_targets())
     tasks: dict[int, ok.ReachTask] = {}
-    far, rows = [], []
+    far, rows, where = [], [], []
     for t in trials:
         if t.placement not in tasks:
             tasks[t.placement] = ok.ReachTask(robot, paper_scene(t.placement), rules=net.rules)
@@ -67,6 +68,17 @@ def main(path: str) -> None:
         )
         far.append(t)
         rows.append((ep.outcome, start_cm, end_cm, float(pace.mean()), before - end_cm))
+        hand = ep.hand[-1]
+        turn = np.degrees(np.arctan2(t.target[1], t.target[0]) - np.arctan2(hand[1], hand[0]))
+        where.append(
+            (
+                abs((turn + 180.0) % 360.0 - 180.0),
+                100.0 * float(np.hypot(*t.target[:2]) - np.hypot(*hand[:2])),
+                100.0 * float(t.target[2] - hand[2]),
+                float(np.degrees(ep.q[0, 1])),
+                float(np.degrees(ep.q[-1, 1])),
+            )
+        )
     print(
         f"{path}: {len(far)} of {len(trials)} trials end >= {FAR_CM:g} cm away without a "
         f"collision; outcomes {dict(Counter(r[0] for r in rows))}"
@@ -76,6 +88,12 @@ def main(path: str) -> None:
         f"start: median {np.median(a[:, 0]):.0f} cm; end: median {np.median(a[:, 1]):.0f} cm; "
         f"pace: median {100 * np.median(a[:, 2]):.0f}% of the full step; stuck (< {STUCK_CM:g} "
         f"cm over the last {LAST_MOVES} moves): {100 * np.mean(a[:, 3] < STUCK_CM):.0f}%"
+    )
+    w = np.median(np.array(where), axis=0)
+    print(
+        f"where they end (medians): base turn left {w[0]:.0f} deg; target - hand: radially "
+        f"{w[1]:.0f} cm, in height {w[2]:.0f} cm; upper arm (joint 2) {w[3]:.0f} deg at the "
+        f"start, {w[4]:.0f} deg at the end"
     )
     for name in ("dls", "joint-path"):
         controller = make_baseline(name, robot)

@@ -219,6 +219,21 @@ def test_fitness_rules(robot, tmp_path) -> None:
         progress=False,
     )
     np.testing.assert_allclose(voids.fitness(outcomes), [0.45, -0.5])
+    # fitness_eps_cm: the distance added at both ends of the log-distance fitness.
+    eps10 = EvolutionRun(
+        _config(trials_per_network=2, fitness="log_distance", fitness_eps_cm=10),
+        tmp_path / "e",
+        robot=robot,
+        progress=False,
+    )
+    np.testing.assert_allclose(
+        eps10.fitness(outcomes),
+        [(np.log(109 / 19) + np.log(109 / 59)) / 2, (0.0 + np.log(20 / 30)) / 2],
+        rtol=1e-12,
+    )
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(InvalidArgument, match="fitness_eps_cm"):
+            _config(fitness_eps_cm=bad)
     with pytest.raises(InvalidArgument, match="collision_voids"):
         _config(collision_voids=1)
     with pytest.raises(UnknownName, match="fitness rule"):

@@ -252,7 +252,7 @@ class MeshcatViewer(BaseViewer):
 
     def _layout_rays(self) -> LayoutRays | None:
         """The rays of a layout other than the paper's in the current scene, else ``None``."""
-        if self.sensor_layout.without_noise().is_paper:
+        if self.sensor_layout.without_noise().range_sensors().is_paper:
             return None
         scene = self.scene if self.scene is not None else Scene([], floor=self.show_floor)
         if self._rays is None or self._rays[0] != id(scene):
@@ -295,7 +295,7 @@ class MeshcatViewer(BaseViewer):
             skip_root=arm > 0,
         )
         if self.show_sensors and arm == 0:
-            if self.sensor_layout.without_noise().is_paper:
+            if self.sensor_layout.without_noise().range_sensors().is_paper:
                 draw_sensors(node["sensors"])
             else:
                 draw_layout_rays(node["layout_rays"], self.sensor_layout.n_sensors)

@@ -439,8 +439,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--sensors",
         default=None,
         metavar="LAYOUT",
-        help="the networks' sensor layout: paper (6 hand sensors, 9 inputs) or arm (also two "
-        "rings of 4 on the forearm, 17 inputs); docs/sensor_layouts.md",
+        help="the networks' sensor layout: paper (6 hand sensors, 9 inputs), arm (also two "
+        "rings of 4 on the forearm, 17 inputs), paper_joints (paper and the 3 joint angles, 12 "
+        "inputs), ...; docs/sensor_layouts.md",
     )
     evo.add_argument(
         "--scenes",

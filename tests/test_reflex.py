@@ -130,6 +130,32 @@ def test_reflex_trials_put_the_box_in_the_way(robot, tmp_path):
     assert not np.array_equal(trials.start_q, reflex.trials(1).start_q)
 
 
+@pytest.mark.parametrize("mode", ["hand", "full_arm"])
+def test_reflex_trials_where_the_start_network_collides(robot, tmp_path, mode):
+    """``reflex_blocked_rule="start_collides"``: the blocked trials are those the start
+    network collides on (in the run's mode), the natural draws are the same as under the
+    hand-path rule, and the draw is seeded."""
+    from oscar_kit.bench.workloads import moving_networks
+    from oscar_kit.task import OUTCOMES
+
+    w_in, w_out = moving_networks(np.random.default_rng(1), 1)
+    start = ControllerNetwork.from_matrices(w_in[0], w_out[0], "primary", {})
+    cfg = _config(mode=mode, reflex_blocked=0.5, reflex_blocked_rule="start_collides")
+    run = EvolutionRun(cfg, tmp_path / "a", robot=robot, progress=False)
+    reflex = Reflex(cfg, run.runner, start, run.fitness, tmp_path / "a")
+    trials = reflex.trials(0)
+    w_in, w_out = reflex._matrices(reflex.start_point()[None])
+    ends = reflex.runner.run_matrices(w_in[0], w_out[0], trials, "primary").outcome
+    assert np.all(ends[5:] == OUTCOMES.index("collision"))
+    path_cfg = _config(mode=mode, reflex_blocked=0.5)
+    path_run = EvolutionRun(path_cfg, tmp_path / "b", robot=robot, progress=False)
+    path = Reflex(path_cfg, path_run.runner, start, path_run.fitness, tmp_path / "b").trials(0)
+    np.testing.assert_array_equal(trials.start_q[:5], path.start_q[:5])
+    np.testing.assert_array_equal(trials.start_q, reflex.trials(0).start_q)
+    with pytest.raises(OscarError, match="blocked-trial rule"):
+        _config(reflex_blocked_rule="sometimes")
+
+
 def test_the_batched_box_test_makes_the_single_ones_decisions(robot, tmp_path):
     from oscar_kit.evolution.trials import box_in_the_way, boxes_in_the_way, sample_trials
     from oscar_kit.targets import paper_targets

@@ -31,6 +31,9 @@ from oscar_kit.world.layout import SensorLayout, get_layout
 FloatArray = npt.NDArray[np.float64]
 STAGES = ("primary", "secondary")
 SelectOn = Literal["test", "validation"]
+BlockedRule = Literal["hand_path", "start_collides"]
+#: How the reflex picks its blocked trials (:attr:`EvolutionConfig.reflex_blocked_rule`).
+BLOCKED_RULES: tuple[BlockedRule, ...] = ("hand_path", "start_collides")
 FitnessRule = Literal["score", "log_distance"]
 FITNESS_RULES: tuple[FitnessRule, ...] = ("score", "log_distance")
 #: The distance added to both ends of the log-distance fitness [cm].
@@ -51,6 +54,7 @@ REFLEX_KNOBS = (
     "reflex_generations",
     "reflex_sensors",
     "reflex_blocked",
+    "reflex_blocked_rule",
     "reflex_penalty",
     "reflex_sigma",
 )
@@ -79,6 +83,7 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "reflex_generations": 0,
     "reflex_sensors": None,
     "reflex_blocked": 0.5,
+    "reflex_blocked_rule": "hand_path",
     "reflex_penalty": 1.0,
     "reflex_sigma": 0.5,
 }
@@ -211,8 +216,12 @@ class EvolutionConfig:
             in :data:`~oscar_kit.world.layout.LAYOUTS` with the run's sensor count and reading,
             e.g. ``"paper_camera"``, the hand frame, or ``"camera_20cm"``, which sees 20 cm);
             ``None``: the run's own.
-        reflex_blocked: The share of the reflex's trials drawn with the box in the straight
-            path of the hand.
+        reflex_blocked: The share of the reflex's trials drawn with the box in the way (see
+            ``reflex_blocked_rule``).
+        reflex_blocked_rule: What "in the way" means: ``"hand_path"`` (the box lies in the
+            straight path of the hand) or ``"start_collides"`` (the start network collides on
+            the trial, in the run's collision mode: in full-arm mode the links' collisions
+            too, which the hand's path does not foresee). Both *beyond the paper*.
         reflex_penalty: Subtracted from a reflex trial's fitness when it ends in a collision.
         reflex_sigma: The reflex's initial CMA-ES step size, in weight units.
     """
@@ -252,6 +261,7 @@ class EvolutionConfig:
     reflex_generations: int = 0
     reflex_sensors: str | None = None
     reflex_blocked: float = 0.5
+    reflex_blocked_rule: BlockedRule = "hand_path"
     reflex_penalty: float = 1.0
     reflex_sigma: float = 0.5
 
@@ -278,6 +288,7 @@ class EvolutionConfig:
         if share > 1.0:
             raise InvalidArgument(f"reflex_blocked must be a share in [0, 1], got {share!r}")
         object.__setattr__(self, "reflex_blocked", share)
+        check_choice("reflex blocked-trial rule", self.reflex_blocked_rule, BLOCKED_RULES)
         if self.reflex_generations and self.stage != "primary":
             raise InvalidArgument(
                 "the reflex teaches primary networks: reflex_generations must be 0 for the "

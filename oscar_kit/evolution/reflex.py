@@ -20,9 +20,11 @@ left alone:
   is replayed under it. Under ``"distance"`` another range first scales the sensor weights by
   the ratio of the ranges (a clear sensor reads the range), so free space is unchanged;
 * each CMA-ES generation scores its candidates on ``polish_trials`` common training trials,
-  drawn afresh, a share ``reflex_blocked`` of them with the box in the straight path of the
-  hand (:func:`~oscar_kit.evolution.trials.box_in_the_way`); the fitness is the run's own
-  less ``reflex_penalty`` per collision;
+  drawn afresh, a share ``reflex_blocked`` of them with the box in the way: in the straight
+  path of the hand (:func:`~oscar_kit.evolution.trials.box_in_the_way`), or, with
+  ``reflex_blocked_rule="start_collides"``, where the start network collides (in full-arm
+  mode the links' collisions too); the fitness is the run's own less ``reflex_penalty`` per
+  collision;
 * every ``polish_select_every`` generations the search's mean is scored on the polish's
   selection trials (training targets, natural draws), and the best network is kept: most
   trials within 10 cm without a collision (the start network is a candidate too).
@@ -183,7 +185,8 @@ class Reflex(Polish):
         Candidate ``j`` is drawn from its own generator ``(seed, 8, generation, j)`` (so the
         starts are drawn in batches): candidates ``0 .. n_free - 1`` are the natural trials;
         the blocked ones are the first candidates from ``n_free`` on whose box lies in the
-        straight path of the hand (:func:`~oscar_kit.evolution.trials.box_in_the_way`).
+        straight path of the hand (:func:`~oscar_kit.evolution.trials.box_in_the_way`), or on
+        which the start network collides (``reflex_blocked_rule="start_collides"``).
         """
         cfg = self.config
         n = cfg.polish_trials
@@ -207,7 +210,7 @@ class Reflex(Polish):
                 )
             hi = lo + max(64, 10 * (n_blocked - found))
             pool = draw(lo, hi)
-            rows = np.flatnonzero(boxes_in_the_way(self.runner, pool))[: n_blocked - found]
+            rows = np.flatnonzero(self._in_the_way(pool))[: n_blocked - found]
             parts.append(TrialSet(pool.placement[rows], pool.start_q[rows], pool.target[rows]))
             found, lo = found + len(rows), hi
         return TrialSet(
@@ -215,6 +218,15 @@ class Reflex(Polish):
             np.concatenate([p.start_q for p in parts]),
             np.concatenate([p.target for p in parts]),
         )
+
+    def _in_the_way(self, pool: TrialSet) -> npt.NDArray[np.bool_]:
+        """Which trials of ``pool`` have the box in the way (``reflex_blocked_rule``): in the
+        straight path of the hand, or where the start network collides."""
+        if self.config.reflex_blocked_rule == "hand_path":
+            return boxes_in_the_way(self.runner, pool)
+        w_in, w_out = self._matrices(self.start_point()[None])
+        ends = self.runner.run_matrices(w_in[0], w_out[0], pool, "primary")
+        return np.asarray(ends.outcome == _COLLISION)
 
     def _penalised(self, outcomes: Outcomes, per_network: int) -> FloatArray:
         fit = self._fitness(outcomes, per_network)

@@ -290,22 +290,29 @@ def test_an_unknown_reading_is_refused() -> None:
         PAPER_LAYOUT.replace(reading="inverse")
 
 
-@pytest.mark.parametrize("mode", ["hand", "full_arm"])
-def test_proximity_on_every_back_end(robot, mode) -> None:
-    from oscar_kit.bench.workloads import protocol_batch
+def _on_every_back_end(robot, w_in, w_out, trials, rules):
+    """The serial back-end's results, after checking that the numpy step loop equals them bit
+    for bit and the compiled loops to rounding, no trial apart."""
     from oscar_kit.rollout import SerialBackend
 
-    trials = protocol_batch(robot, seed=0).take(np.arange(0, 587, 5))
-    w_in, w_out = random_networks(np.random.default_rng(8), len(trials), weight_sd=0.5)
-    rules = ReachRules(mode=mode, sensors="paper_proximity")
     serial = SerialBackend(robot).run(w_in, w_out, trials, rules)
     step = BatchedBackend(robot, fused=False).run(w_in, w_out, trials, rules)
     for f in ("outcome", "moves", "final_q", "score"):
         np.testing.assert_array_equal(getattr(step, f), getattr(serial, f), err_msg=f)
+    compiled = BatchedBackend(robot).run(w_in, w_out, trials, rules)
+    assert len(equal_to_rounding(compiled, serial)) == 0
+    return serial
+
+
+@pytest.mark.parametrize("mode", ["hand", "full_arm"])
+def test_proximity_on_every_back_end(robot, mode) -> None:
+    from oscar_kit.bench.workloads import protocol_batch
+
+    trials = protocol_batch(robot, seed=0).take(np.arange(0, 587, 5))
+    w_in, w_out = random_networks(np.random.default_rng(8), len(trials), weight_sd=0.5)
+    rules = ReachRules(mode=mode, sensors="paper_proximity")
     # The compiled loops apply the reading themselves: to rounding, no trial apart.
-    assert (
-        len(equal_to_rounding(BatchedBackend(robot).run(w_in, w_out, trials, rules), serial)) == 0
-    )
+    serial = _on_every_back_end(robot, w_in, w_out, trials, rules)
     # The reading matters: the same networks under the distance reading move otherwise.
     other = BatchedBackend(robot).run(w_in, w_out, trials, ReachRules(mode=mode))
     assert not np.array_equal(other.final_q, serial.final_q)
@@ -318,7 +325,6 @@ def test_joint_inputs_on_every_back_end(robot, mode) -> None:
     ignore the angles move as the paper's 9-input ones, and the angles change what others do."""
     from oscar_kit.bench.workloads import moving_networks, protocol_batch
     from oscar_kit.reach.engine import Lockstep
-    from oscar_kit.rollout import SerialBackend
 
     layout = get_layout("paper_joints")
     assert (layout.n_inputs, layout.n_sensors, layout.sensor_columns) == (12, 6, slice(3, 9))
@@ -336,13 +342,7 @@ def test_joint_inputs_on_every_back_end(robot, mode) -> None:
     w9, w_out = moving_networks(np.random.default_rng(3), len(trials))
     joints = np.random.default_rng(4).normal(0.0, 1.0, size=(len(trials), 16, 3))
     w_in = np.concatenate([w9, joints], axis=2)
-    serial = SerialBackend(robot).run(w_in, w_out, trials, rules)
-    step = BatchedBackend(robot, fused=False).run(w_in, w_out, trials, rules)
-    for f in ("outcome", "moves", "final_q", "score"):
-        np.testing.assert_array_equal(getattr(step, f), getattr(serial, f), err_msg=f)
-    assert (
-        len(equal_to_rounding(BatchedBackend(robot).run(w_in, w_out, trials, rules), serial)) == 0
-    )
+    serial = _on_every_back_end(robot, w_in, w_out, trials, rules)
     blind = np.concatenate([w9, np.zeros_like(joints)], axis=2)
     nine = BatchedBackend(robot).run(w9, w_out, trials, ReachRules(mode=mode))
     assert len(equal_to_rounding(BatchedBackend(robot).run(blind, w_out, trials, rules), nine)) == 0

@@ -218,6 +218,23 @@ def test_row_norms_are_numpys(rng) -> None:
     np.testing.assert_array_equal(fast, [float(np.linalg.norm(x)) for x in d])
 
 
+def test_row_norms_sum_in_either_order_a_blas_may_use(rng) -> None:
+    # The order numpy's norm sums in is its BLAS's and differs between CPUs: the kernel has
+    # both, each equal to its exact-rounding reference on every machine.
+    from oscar_kit.world import _kernels
+    from oscar_kit.world.compiled import _fma_py
+
+    d = rng.normal(size=(300, 3)) * rng.uniform(1e-3, 10.0, size=(300, 1))
+    fused, plain = np.empty(len(d)), np.empty(len(d))
+    _kernels._row_norms(d, fused, True)
+    _kernels._row_norms(d, plain, False)
+    np.testing.assert_array_equal(
+        fused, [np.sqrt(_fma_py(x[2], x[2], _fma_py(x[1], x[1], x[0] * x[0]))) for x in d]
+    )
+    np.testing.assert_array_equal(plain, np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2))
+    assert np.any(fused != plain)  # the data tell the two orders apart
+
+
 def test_dead_band_is_one_value_and_decides_ties_alike(robot, backends, fused) -> None:
     from oscar_kit.controller import DEAD_BAND, decode_action
     from oscar_kit.world import _kernels

@@ -339,7 +339,7 @@ def _arm_move(
     lever: FloatArray,
     rho: FloatArray,
     rho_pair: FloatArray,
-    consts: tuple[float, float, float, int, int, int],
+    consts: tuple[float, float, float, int, int, int, bool],
     q_to: FloatArray,
     hand: FloatArray,
     camera: FloatArray,
@@ -355,13 +355,14 @@ def _arm_move(
     mode), earliest first, to the first that decides or needs python-fcl.
 
     ``consts`` is (broad-phase margin, floor slack, sub-step length [m], branching, singles,
-    stack depth). ``code`` gets :data:`KERNEL_ALLOWED`; :data:`KERNEL_ILLEGAL` (the limits, or
+    stack depth, whether numpy's travel product fuses its multiply-adds).
+    ``code`` gets :data:`KERNEL_ALLOWED`; :data:`KERNEL_ILLEGAL` (the limits, or
     sub-step ``at[r]`` is below the floor); :data:`KERNEL_CONFIRM`: at sub-step ``at[r]`` the
     broad phase keeps the pairs ``cand[r, :ncand[r]]``, with the bodies' poses there in
     ``cand_rot[r]``, ``cand_pos[r]`` (if python-fcl confirms none, walk on from ``at[r] + 1``);
     or :data:`KERNEL_FALLBACK`: the interval stack is too small, the numpy walk decides.
     """
-    margin, slack, substep_m, branching, singles, depth = consts
+    margin, slack, substep_m, branching, singles, depth, fused = consts
     nj, nb, nbox = chain[0].shape[0], chain[3].shape[0], boxes[0].shape[1]
     npair, nc, nq = rho_pair.shape[1], ctrl.shape[0], q_from.shape[1]
     nf = nb + nb * nbox + npair
@@ -395,13 +396,14 @@ def _arm_move(
         if not legal:
             code[r] = KERNEL_ILLEGAL
             continue
-        # ``MoveChecker.substeps``: numpy's (1, nc) @ (nc, 1) product sums with fused
-        # multiply-adds in index order (checked when the kernel is made).
+        # ``MoveChecker.substeps``: numpy's (1, nc) @ (nc, 1) product sums in index order,
+        # with fused multiply-adds or plain ones as this machine's BLAS does (checked when the
+        # kernel is made).
         for k in range(nc):
             adq[k] = abs(qt[ctrl[k]] - qf[ctrl[k]])
         travel = adq[0] * lever[0]
         for k in range(1, nc):
-            travel = _fma(adq[k], lever[k], travel)
+            travel = _fma(adq[k], lever[k], travel) if fused else travel + adq[k] * lever[k]
         n = max(1, math.ceil(travel / substep_m))
         nsub[r] = n
         # Displacement bounds of the bodies and pairs over the whole move.

@@ -828,8 +828,12 @@ def _decide(
 
 
 @njit(cache=True, error_model="numpy")
-def _row_norms(d: FloatArray, out: FloatArray) -> None:
-    """``np.linalg.norm`` of each 3-vector row (its dot product, then the root)."""
+def _row_norms(d: FloatArray, out: FloatArray, fused: bool) -> None:
+    """``np.linalg.norm`` of each 3-vector row (its dot product, then the root), summed
+    with fused multiply-adds or with plain products and sums, as this machine's BLAS does."""
     for r in range(d.shape[0]):
         x0, x1, x2 = d[r, 0], d[r, 1], d[r, 2]
-        out[r] = math.sqrt(_fma(x2, x2, _fma(x1, x1, x0 * x0)))
+        if fused:
+            out[r] = math.sqrt(_fma(x2, x2, _fma(x1, x1, x0 * x0)))
+        else:
+            out[r] = math.sqrt((x0 * x0 + x1 * x1) + x2 * x2)

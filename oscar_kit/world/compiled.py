@@ -91,10 +91,11 @@ def _k_arm() -> Any:
 def row_norms(d: FloatArray) -> FloatArray | None:
     """Per row of ``d`` (n, 3), ``float(np.linalg.norm(d[i]))`` bit for bit; ``None`` where
     the compiled version cannot promise that (no numba, or this numpy sums differently)."""
-    if not HAVE_NUMBA or not _sums_match():
+    fused = _norm_fuses() if HAVE_NUMBA else None
+    if fused is None:
         return None
     out = np.empty(len(d))
-    _k()._row_norms(np.ascontiguousarray(d, dtype=np.float64), out)
+    _k()._row_norms(np.ascontiguousarray(d, dtype=np.float64), out, fused)
     return out
 
 
@@ -478,6 +479,9 @@ def supported(contacts: BatchContacts) -> bool:
 
 
 _CHECKED: dict[str, bool] = {}
+#: The order this machine's BLAS sums a dot product in, by product: ``True`` fused
+#: multiply-adds, ``False`` plain ones (both in index order), ``None`` neither.
+_FUSES: dict[str, bool | None] = {}
 
 
 def _sums_match() -> bool:
@@ -505,16 +509,27 @@ def _sums_match() -> bool:
                 for i in range(len(o))
             ]
         )
-        want3 = np.array([float(np.linalg.norm(x)) for x in o])
-        got3 = np.array(
+        _CHECKED["sums"] = bool(np.array_equal(got, want) and np.array_equal(got2, want2))
+    return _CHECKED["sums"]
+
+
+def _norm_fuses() -> bool | None:
+    """How this machine's ``np.linalg.norm`` sums a 3-vector's squares: ``True`` with fused
+    multiply-adds in index order, ``False`` with plain products and sums in index order,
+    ``None`` in another order (then the row norms stay numpy's).
+
+    The order is the BLAS dot product's, and it differs between CPUs of one numpy build."""
+    if "norm" not in _FUSES:
+        o = np.random.default_rng(54321).normal(size=(384, 3))
+        want = np.array([float(np.linalg.norm(x)) for x in o])
+        fused = np.array(
             [float(np.sqrt(_fma_py(x[2], x[2], _fma_py(x[1], x[1], x[0] * x[0])))) for x in o]
         )
-        _CHECKED["sums"] = bool(
-            np.array_equal(got, want)
-            and np.array_equal(got2, want2)
-            and np.array_equal(got3, want3)
+        plain = np.sqrt(o[:, 0] * o[:, 0] + o[:, 1] * o[:, 1] + o[:, 2] * o[:, 2])
+        _FUSES["norm"] = (
+            True if np.array_equal(fused, want) else False if np.array_equal(plain, want) else None
         )
-    return _CHECKED["sums"]
+    return _FUSES["norm"]
 
 
 def _fma_py(a: float, b: float, c: float) -> float:
@@ -590,6 +605,8 @@ class ArmKernel(_Observer):
         self.lever = f64(mover.lever_arms_m)
         self.rho, self.rho_pair = f64(mover.rho), f64(mover.rho_pair)
         self.consts = (BROAD_MARGIN_M, FLOOR_SLACK_M, SUBSTEP_M, BRANCHING, SINGLES)
+        #: Whether numpy's travel product fuses its multiply-adds on this machine.
+        self.travel_fuses = bool(_travel_fuses(mover))
         #: Pairs one sub-step can keep: every (body, box) and every self pair.
         self.n_candidates = contacts.n_bodies * b.center.shape[1] + len(contacts.self_pairs)
         robot = contacts.robot
@@ -672,7 +689,7 @@ class ArmKernel(_Observer):
             self.lever,
             self.rho,
             self.rho_pair,
-            (*self.consts, int(self.stack_depth)),
+            (*self.consts, int(self.stack_depth), self.travel_fuses),
             q_to,
             hand,
             camera,
@@ -887,31 +904,35 @@ def supported_arm(mover: MoveChecker) -> bool:
     return all(r is None for r, _ in contacts._camera.placements)
 
 
-def _travel_matches(mover: MoveChecker) -> bool:
-    """Whether this numpy build sums :meth:`MoveChecker.substeps`'s travel as the kernel does
-    (fused multiply-adds in joint order)."""
+def _travel_fuses(mover: MoveChecker) -> bool | None:
+    """How this numpy build sums :meth:`MoveChecker.substeps`'s travel, in joint order:
+    ``True`` with fused multiply-adds, ``False`` with plain ones, ``None`` otherwise (then
+    numpy moves). The order is the BLAS dot product's, and it differs between CPUs."""
     lever = mover.lever_arms_m
     if lever is None:
-        return False
+        return None
     key = f"travel {lever.tolist()}"
-    if key not in _CHECKED:
+    if key not in _FUSES:
         rng = np.random.default_rng(2024)
         adq = np.abs(rng.normal(size=(256, len(lever)))) * rng.uniform(1e-4, 1.0, size=(256, 1))
         adq[::5, 0] = 0.0
         want = np.matmul(adq[:, None, :], lever[:, None])[:, 0, 0]
-        got = np.empty(len(adq))
+        fused, plain = np.empty(len(adq)), np.empty(len(adq))
         for r, row in enumerate(adq):
-            acc = float(row[0] * lever[0])
+            acc = acc_plain = float(row[0] * lever[0])
             for k in range(1, len(lever)):
                 acc = _fma_py(float(row[k]), float(lever[k]), acc)
-            got[r] = acc
-        _CHECKED[key] = bool(np.array_equal(got, want))
-    return _CHECKED[key]
+                acc_plain = acc_plain + float(row[k]) * float(lever[k])
+            fused[r], plain[r] = acc, acc_plain
+        _FUSES[key] = (
+            True if np.array_equal(fused, want) else False if np.array_equal(plain, want) else None
+        )
+    return _FUSES[key]
 
 
 def arm_kernel(mover: MoveChecker, sensors: BatchSensors) -> ArmKernel | None:
     """The compiled move for this world in full-arm mode, or ``None`` where numpy must run."""
-    if not supported_arm(mover) or not _sums_match() or not _travel_matches(mover):
+    if not supported_arm(mover) or not _sums_match() or _travel_fuses(mover) is None:
         return None
     return ArmKernel(mover, sensors)
 

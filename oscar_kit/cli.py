@@ -441,7 +441,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LAYOUT",
         help="the networks' sensor layout: paper (6 hand sensors, 9 inputs), arm (also two "
         "rings of 4 on the forearm, 17 inputs), paper_joints (paper and the 3 joint angles, 12 "
-        "inputs), ...; docs/sensor_layouts.md",
+        "inputs), paper_direction (the offset capped keeping its direction), ...; "
+        "docs/sensor_layouts.md",
     )
     evo.add_argument(
         "--scenes",

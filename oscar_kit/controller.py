@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
@@ -34,6 +34,12 @@ FloatArray = npt.NDArray[np.float64]
 
 #: The visual input cap of the paper (§4.2) [cm].
 TARGET_CAP_CM = 10.0
+#: How the target offset is capped: ``"components"``, the paper's (each component to ±10 cm on
+#: its own, so a far target reads ±10 in every component beyond the cap), or ``"direction"``
+#: (the offset scaled as a whole until its largest component is ±10 cm: it keeps the
+#: direction; *beyond the paper*, ``docs/recipes.md``).
+OffsetCap = Literal["components", "direction"]
+OFFSET_CAPS: tuple[OffsetCap, ...] = ("components", "direction")
 #: Size of the network input: 3 capped target offsets + 6 sensors.
 N_INPUTS = 9
 #: Step limits of the two stages [deg].
@@ -61,9 +67,18 @@ def camera_offsets_m(offset_world_m: FloatArray, camera_rotation: FloatArray) ->
     return np.matmul(np.asarray(offset_world_m)[:, None, :], column_major)[:, 0, :]
 
 
-def capped_offsets_cm(offset_m: FloatArray) -> FloatArray:
-    """Offsets [m] as the paper's visual input: in cm, each component capped to ±10 cm."""
-    return np.clip(offset_m * 100.0, -TARGET_CAP_CM, TARGET_CAP_CM)
+def capped_offsets_cm(offset_m: FloatArray, cap: OffsetCap = "components") -> FloatArray:
+    """Offsets (..., 3) [m] as the visual input [cm]: each component capped to ±10 cm (the
+    paper's), or under ``cap="direction"`` each offset scaled until its largest component is
+    ±10 cm, where it is longer (:data:`OffsetCap`)."""
+    v = np.asarray(offset_m, dtype=np.float64) * 100.0
+    if cap == "components":
+        return np.clip(v, -TARGET_CAP_CM, TARGET_CAP_CM)
+    if cap != "direction":
+        raise InvalidArgument(f"cap must be one of {list(OFFSET_CAPS)}, got {cap!r}")
+    big = np.max(np.abs(v), axis=-1, keepdims=True)
+    scale = TARGET_CAP_CM / np.where(big > TARGET_CAP_CM, big, TARGET_CAP_CM)
+    return np.where(big > TARGET_CAP_CM, v * scale, v)
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,6 +96,8 @@ class Observation:
             columns = camera axes); the identity gives world-axis offsets.
         joints_rad: The controlled joints' angles [rad] when the task's sensor layout has
             ``joint_inputs`` (network inputs 10-12), else empty.
+        offset_cap: How :attr:`offset_cm` is capped (the task's sensor layout's
+            ``offset_cap``; :data:`OffsetCap`).
     """
 
     q: FloatArray
@@ -90,6 +107,7 @@ class Observation:
     move: int
     camera_rotation: FloatArray = field(default_factory=lambda: np.eye(3))
     joints_rad: FloatArray = field(default_factory=lambda: np.empty(0))
+    offset_cap: OffsetCap = "components"
 
     @property
     def offset_camera_m(self) -> FloatArray:
@@ -99,8 +117,8 @@ class Observation:
     @property
     def offset_cm(self) -> FloatArray:
         """Target − hand in the camera frame [cm], each component capped to ±10 cm (the
-        paper's visual input)."""
-        return capped_offsets_cm(self.offset_camera_m)
+        paper's visual input), or scaled as a whole under ``offset_cap="direction"``."""
+        return capped_offsets_cm(self.offset_camera_m, self.offset_cap)
 
     @property
     def vector(self) -> FloatArray:
@@ -273,12 +291,14 @@ def validate_action(action: object, n_controlled: int, step_limit_rad: float) ->
 __all__ = [
     "DEAD_BAND",
     "N_INPUTS",
+    "OFFSET_CAPS",
     "PRIMARY_STEP_DEG",
     "SECONDARY_STEP_DEG",
     "TARGET_CAP_CM",
     "Action",
     "Controller",
     "Observation",
+    "OffsetCap",
     "TwoStageController",
     "camera_offsets_m",
     "capped_offsets_cm",

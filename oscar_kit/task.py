@@ -159,7 +159,14 @@ class ReachTask:
             raise InvalidArgument("camera rotations are needed for the target offset")
         joints = q_ro[self._ctrl] if self.rules.sensors.joint_inputs else np.empty(0)
         return Observation(
-            q_ro, hand, target, sensors, move, np.asfortranarray(rotation[0]), joints
+            q_ro,
+            hand,
+            target,
+            sensors,
+            move,
+            np.asfortranarray(rotation[0]),
+            joints,
+            self.rules.sensors.offset_cap,
         )
 
     def apply(self, q: FloatArray, dq: FloatArray) -> FloatArray:
@@ -256,6 +263,7 @@ class ReachTask:
                 int(seen.moves[0]),
                 np.asfortranarray(seen.camera_rotation[0]),
                 seen.joints_rad[0].copy(),
+                self.rules.sensors.offset_cap,
             )
             action = validate_action(act(obs), n_ctrl, self.step_limit_rad)
             if action.stop:

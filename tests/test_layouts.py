@@ -369,6 +369,67 @@ def test_joint_inputs_in_the_one_arm_api_and_the_env(robot) -> None:
     np.testing.assert_allclose(seen[9:], env._q[:3], atol=1e-6)
 
 
+def test_the_direction_cap_keeps_the_offsets_direction() -> None:
+    from oscar_kit.controller import capped_offsets_cm
+
+    offsets_m = np.array([[1.4, 0.3, -0.6], [0.05, -0.02, 0.08], [0.0, -0.3, 0.1]])
+    np.testing.assert_allclose(
+        capped_offsets_cm(offsets_m, "direction"),
+        [[10.0, 30 / 14, -60 / 14], [5.0, -2.0, 8.0], [0.0, -10.0, 10 / 3]],
+        rtol=1e-14,
+    )
+    np.testing.assert_allclose(
+        capped_offsets_cm(offsets_m), [[10, 10, -10], [5, -2, 8], [0, -10, 10]], rtol=1e-14
+    )
+    with pytest.raises(ok.OscarError, match="direction"):
+        capped_offsets_cm(offsets_m, "radial")  # type: ignore[arg-type]
+    with pytest.raises(ok.errors.UnknownName, match="offset cap"):
+        PAPER_LAYOUT.replace(offset_cap="radial")
+
+
+@pytest.mark.parametrize("mode", ["hand", "full_arm"])
+def test_the_direction_cap_on_every_back_end(robot, mode) -> None:
+    """``paper_direction``: the offset inputs are the capped offset scaled as a whole, in every
+    back-end, the one-arm API and the env; the compiled loops read it (hand mode: the fused
+    loop), and it changes what the networks do."""
+    from oscar_kit.bench.workloads import moving_networks, protocol_batch
+    from oscar_kit.controller import camera_offsets_m, capped_offsets_cm
+    from oscar_kit.env import OscarReachEnv
+    from oscar_kit.reach.engine import Lockstep
+
+    layout = get_layout("paper_direction")
+    assert get_layout(layout.to_dict()) == layout and "offset_cap" not in PAPER_LAYOUT.to_dict()
+    assert layout.n_inputs == 9 and layout.hand_six_frame == "world"
+    trials = protocol_batch(robot, seed=0).take(np.arange(0, 587, 5))
+    rules = ReachRules(mode=mode, sensors=layout)
+    for kernel in ("auto", "numpy"):
+        w = World(robot, ok.paper_scenes(), kernel=kernel)
+        seen = Lockstep(w, rules, trials.start_q, trials.target, trials.placement).inputs()
+        raw = camera_offsets_m(seen.target - seen.hand, seen.camera_rotation)
+        np.testing.assert_array_equal(seen.vector[:, :3], capped_offsets_cm(raw, "direction"))
+        paper = Lockstep(
+            w, ReachRules(mode=mode), trials.start_q, trials.target, trials.placement
+        ).inputs()
+        np.testing.assert_array_equal(seen.vector[:, 3:], paper.vector[:, 3:])
+    far = np.max(np.abs(raw), axis=1) > 0.10
+    assert far.any() and not np.array_equal(seen.vector[far, :3], paper.vector[far, :3])
+
+    w_in, w_out = moving_networks(np.random.default_rng(3), len(trials))
+    serial = _on_every_back_end(robot, w_in, w_out, trials, rules)
+    paper_run = BatchedBackend(robot).run(w_in, w_out, trials, ReachRules(mode=mode))
+    assert not np.array_equal(serial.final_q, paper_run.final_q)
+
+    task = ok.ReachTask(robot, ok.paper_scene(0), rules=rules)
+    obs = task.observe(robot.neutral(), np.array([0.9, 0.3, 0.4]), 0)
+    assert obs.offset_cap == "direction" and float(np.max(np.abs(obs.vector[:3]))) == 10.0
+    np.testing.assert_array_equal(
+        obs.vector[:3], capped_offsets_cm(obs.offset_camera_m[None], "direction")[0]
+    )
+    env = OscarReachEnv(rules=rules, robot=robot)
+    x, _ = env.reset(seed=2)
+    assert env.observation_space.contains(x)
+
+
 def test_the_hand_kernel_reads_the_paper_sensors_in_either_frame(robot) -> None:
     """``paper_camera`` and ``camera_proximity`` on the compiled hand move: what the trials see
     is numpy's bit for bit, step by step; noisy layouts and other sensors stay on numpy."""
@@ -388,6 +449,8 @@ def test_the_hand_kernel_reads_the_paper_sensors_in_either_frame(robot) -> None:
         "camera_30cm": None,
         "paper_joints": "world",
         "camera_joints": "body",
+        "paper_direction": "world",
+        "camera_direction": "body",
     }
     # The compiled hand paths read the six hand sensors at any range (passed to the kernel).
     six = {name: layout.hand_six_frame for name, layout in LAYOUTS.items()}

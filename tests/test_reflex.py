@@ -233,6 +233,7 @@ def test_final_protocol_replays_the_turned_sensors(robot, tmp_path):
     [
         ({"reflex_sensors": "arm"}, "must have the network's sensor count"),
         ({"reflex_sensors": "camera_proximity"}, "must have the network's sensor count"),
+        ({"reflex_sensors": "camera_direction"}, "joint inputs and offset cap"),
         ({"reflex_sensors": "nope"}, "valid sensor layouts are: 'paper'"),
         ({"reflex_blocked": 1.5}, r"reflex_blocked must be a share in \[0, 1\]"),
         ({"reflex_penalty": -1.0}, "reflex_penalty must be a finite number >= 0"),

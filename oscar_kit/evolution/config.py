@@ -98,26 +98,26 @@ def _check_integer(name: str, value: object, minimum: int) -> None:
 
 def check_reflex_layout(layout: SensorLayout, network: SensorLayout) -> SensorLayout:
     """``layout`` if a network reading ``network`` can be taught a reflex under it: the same
-    sensor count and reading (and joint inputs, or none), any range. A longer or shorter
+    sensor count, reading and offset cap (and joint inputs, or none), any range. A longer or shorter
     range keeps free space as it was: under ``"distance"`` the reflex first scales the
     network's sensor weights by the ratio of the ranges, so that clear sensors feed every
     hidden unit what they fed it before; under ``"proximity"`` a clear sensor reads 0 at any
     range.
 
     Raises:
-        InvalidArgument: They differ in count or reading (the message names both).
+        InvalidArgument: They differ in any of these (the message names both).
     """
 
     def shape(x: SensorLayout) -> str:
         joints = ", joint angles" if x.joint_inputs else ""
-        return f"{x.n_sensors} sensors, {x.reading!r}{joints}"
+        return f"{x.n_sensors} sensors, {x.reading!r}{joints}, offset cap {x.offset_cap!r}"
 
-    mine = (layout.n_sensors, layout.reading, layout.joint_inputs)
-    if mine != (network.n_sensors, network.reading, network.joint_inputs):
+    mine = (layout.n_sensors, layout.reading, layout.joint_inputs, layout.offset_cap)
+    if mine != (network.n_sensors, network.reading, network.joint_inputs, network.offset_cap):
         raise InvalidArgument(
             f"reflex_sensors {layout.name!r} ({shape(layout)}) must have the network's sensor "
-            f"count, reading and joint inputs ({network.name!r}: {shape(network)}); set "
-            "reflex_sensors to such a layout, or reflex_generations=0"
+            f"count, reading, joint inputs and offset cap ({network.name!r}: "
+            f"{shape(network)}); set reflex_sensors to such a layout, or reflex_generations=0"
         )
     return layout
 

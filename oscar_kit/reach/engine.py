@@ -289,11 +289,19 @@ class Lockstep:
         target = self.target[idx]
         if self.kernel is not None and self._kernel_reads:
             offset_cm, distance_cm = self.kernel.observe(
-                hand, camera, target, self.scene[idx], self._body_frame, self.layout.range_cm
+                hand,
+                camera,
+                target,
+                self.scene[idx],
+                self._body_frame,
+                self.layout.range_cm,
+                self.layout.offset_cap == "direction",
             )
             sensors_cm = self.layout.encode(distance_cm)
         else:
-            offset_cm = capped_offsets_cm(camera_offsets_m(target - hand, camera))
+            offset_cm = capped_offsets_cm(
+                camera_offsets_m(target - hand, camera), self.layout.offset_cap
+            )
             sensors_cm = self._sensors_cm(idx, q, hand)
         return MoveInputs(
             trial=idx,
@@ -534,6 +542,7 @@ class Lockstep:
             self._body_frame,
             self.layout.range_cm,
             self.layout.joint_inputs,
+            self.layout.offset_cap == "direction",
         )
         bad = np.flatnonzero(status == RUN_NONFINITE)
         if len(bad):  # the first to fail in the step loop: fewest moves, then lowest trial

@@ -173,17 +173,29 @@ def _hand_poses(
 
 @njit(cache=True, error_model="numpy")
 def _offset_row(
-    hand: FloatArray, camera: FloatArray, target: FloatArray, cap_cm: float, offset_cm: FloatArray
+    hand: FloatArray,
+    camera: FloatArray,
+    target: FloatArray,
+    cap_cm: float,
+    cap_direction: bool,
+    offset_cm: FloatArray,
 ) -> None:
-    """One arm's target offset in the camera frame [cm] (3,), capped to ``±cap_cm``
-    (``camera_offsets_m``: numpy's matmul of (1, 3) by a column-major 3x3)."""
+    """One arm's target offset in the camera frame [cm] (3,) (``camera_offsets_m``: numpy's
+    matmul of (1, 3) by a column-major 3x3), each component capped to ``±cap_cm``, or with
+    ``cap_direction`` scaled as a whole so that its largest component is ``±cap_cm``
+    (``capped_offsets_cm``)."""
     d0 = target[0] - hand[0]
     d1 = target[1] - hand[1]
     d2 = target[2] - hand[2]
+    big = 0.0
     for k in range(3):
         m = _fma(d2, camera[2, k], _fma(d0, camera[0, k], d1 * camera[1, k]))
         v = m * 100.0
-        offset_cm[k] = min(max(v, -cap_cm), cap_cm)
+        offset_cm[k] = v if cap_direction else min(max(v, -cap_cm), cap_cm)
+        big = max(big, abs(v))
+    if cap_direction and big > cap_cm:
+        for k in range(3):
+            offset_cm[k] = offset_cm[k] * (cap_cm / big)
 
 
 @njit(cache=True, error_model="numpy")
@@ -202,12 +214,13 @@ def _observe_row(
     safe_d: FloatArray,
     range_cm: float,
     cap_cm: float,
+    cap_direction: bool,
     offset_cm: FloatArray,
     sensors_cm: FloatArray,
 ) -> None:
     """One arm's capped camera-frame target offset [cm] (3,) and six sensors [cm] (6,)."""
     nbox = center.shape[1]
-    _offset_row(hand, camera, target, cap_cm, offset_cm)
+    _offset_row(hand, camera, target, cap_cm, cap_direction, offset_cm)
     for d in range(6):
         o0 = hand[0] + offsets[d, 0]
         o1 = hand[1] + offsets[d, 1]
@@ -264,6 +277,7 @@ def _observe_turned_row(
     half: FloatArray,
     range_cm: float,
     cap_cm: float,
+    cap_direction: bool,
     offset_cm: FloatArray,
     sensors_cm: FloatArray,
 ) -> None:
@@ -275,7 +289,7 @@ def _observe_turned_row(
     with the origin and direction in its frame as its ``matmul`` sums them (fused multiply-adds
     in index order), an axis parallel where ``|direction| < 1e-15``."""
     nbox = center.shape[1]
-    _offset_row(hand, camera, target, cap_cm, offset_cm)
+    _offset_row(hand, camera, target, cap_cm, cap_direction, offset_cm)
     for d in range(6):
         e0, e1, e2 = dirs[d, 0], dirs[d, 1], dirs[d, 2]
         w0 = (camera[0, 0] * e0 + camera[0, 2] * e2) + camera[0, 1] * e1
@@ -338,6 +352,7 @@ def _observe(
     safe_d: FloatArray,
     range_cm: float,
     cap_cm: float,
+    cap_direction: bool,
     body_frame: bool,
     dirs: FloatArray,
     radius: float,
@@ -362,6 +377,7 @@ def _observe(
                 half,
                 range_cm,
                 cap_cm,
+                cap_direction,
                 offset_cm[r],
                 sensors_cm[r],
             )
@@ -381,6 +397,7 @@ def _observe(
             safe_d,
             range_cm,
             cap_cm,
+            cap_direction,
             offset_cm[r],
             sensors_cm[r],
         )
@@ -639,6 +656,7 @@ def _run_networks(
     safe_d: FloatArray,
     range_cm: float,
     cap_cm: float,
+    cap_direction: bool,
     proximity: bool,
     body_frame: bool,
     s_dirs: FloatArray,
@@ -691,6 +709,7 @@ def _run_networks(
                     s_half,
                     range_cm,
                     cap_cm,
+                    cap_direction,
                     x_offset,
                     x_sensors,
                 )
@@ -710,6 +729,7 @@ def _run_networks(
                     safe_d,
                     range_cm,
                     cap_cm,
+                    cap_direction,
                     x_offset,
                     x_sensors,
                 )
@@ -771,6 +791,7 @@ def _observe_decide(
     safe_d: FloatArray,
     range_cm: float,
     cap_cm: float,
+    cap_direction: bool,
     outputs: FloatArray,
     dq: FloatArray,
     status: IntArray,
@@ -801,6 +822,7 @@ def _observe_decide(
             safe_d,
             range_cm,
             cap_cm,
+            cap_direction,
             x_offset,
             x_sensors,
         )

@@ -146,12 +146,14 @@ class _Observer:
         scene: IntArray,
         body_frame: bool = False,
         range_cm: float | None = None,
+        cap_direction: bool = False,
     ) -> tuple[FloatArray, FloatArray]:
         """The capped camera-frame offsets [cm] (n, 3) and the six hand sensors' distances
         [cm] (n, 6): along world axes, or with ``body_frame`` along the hand's (camera) frame's
         axes, as :class:`~oscar_kit.world.layout.LayoutSensors` reads ``paper_camera`` (the
         camera frame is the hand's: the hand kernel needs them on one joint, unrotated).
-        ``range_cm``: the sensors' range (the world's, 10 cm, if ``None``)."""
+        ``range_cm``: the sensors' range (the world's, 10 cm, if ``None``); ``cap_direction``:
+        the offsets capped as a whole (``offset_cap="direction"``), not by component."""
         from oscar_kit.controller import TARGET_CAP_CM
 
         n = len(hand)
@@ -171,6 +173,7 @@ class _Observer:
             self.safe_d,
             self.range_cm if range_cm is None else float(range_cm),
             TARGET_CAP_CM,
+            bool(cap_direction),
             bool(body_frame),
             self.dirs,
             self.hand_radius_m,
@@ -224,6 +227,7 @@ class _Observer:
             self.safe_d,
             self.range_cm,
             TARGET_CAP_CM,
+            False,
             outputs,
             dq,
             status,
@@ -362,6 +366,7 @@ class HandKernel(_Observer):
         body_frame: bool = False,
         range_cm: float | None = None,
         joint_inputs: bool = False,
+        cap_direction: bool = False,
     ) -> tuple[IntArray, FloatArray]:
         """Run every trial to its end, trial *i* moved by network *i* (the fused loop).
 
@@ -372,7 +377,7 @@ class HandKernel(_Observer):
         ``body_frame``: along the hand's frame's axes (``paper_camera``, :meth:`observe`);
         ``range_cm``: the sensors' range (the world's, 10 cm, if ``None``); ``joint_inputs``:
         the networks also read the controlled joints' angles [rad], after the sensors (12
-        inputs).
+        inputs); ``cap_direction``: the offsets capped as a whole (``offset_cap="direction"``).
 
         Two things differ from the step loop's arithmetic, both within rounding:
 
@@ -441,6 +446,7 @@ class HandKernel(_Observer):
             self.safe_d,
             self.range_cm if range_cm is None else float(range_cm),
             TARGET_CAP_CM,
+            bool(cap_direction),
             bool(proximity),
             bool(body_frame),
             self.dirs,

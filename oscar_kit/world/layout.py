@@ -29,6 +29,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
+from oscar_kit.controller import OFFSET_CAPS, OffsetCap
 from oscar_kit.errors import InvalidArgument, UnknownName
 from oscar_kit.scene import Scene
 from oscar_kit.world.sensors import (
@@ -128,6 +129,10 @@ class SensorLayout:
             adds nothing to a hidden unit, so the weights that react to an obstacle are not
             also the hidden units' constant input in free space (``docs/recipes.md``). Noise
             and dropout act on the distance, before the reading is formed.
+        joint_inputs: The controllers also read the controlled joints' angles [rad], after
+            the sensors (*beyond the paper*).
+        offset_cap: How the target offset is capped (:data:`~oscar_kit.controller.OffsetCap`):
+            ``"components"``, the paper's, or ``"direction"`` (*beyond the paper*).
     """
 
     name: str
@@ -138,6 +143,7 @@ class SensorLayout:
     seed: int = 0
     reading: Reading = "distance"
     joint_inputs: bool = False
+    offset_cap: OffsetCap = "components"
     _names: tuple[str, ...] = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -157,6 +163,8 @@ class SensorLayout:
             raise UnknownName("sensor reading", self.reading, list(READINGS))
         if not isinstance(self.joint_inputs, bool):
             raise InvalidArgument(f"joint_inputs must be True or False, got {self.joint_inputs!r}")
+        if self.offset_cap not in OFFSET_CAPS:
+            raise UnknownName("offset cap", self.offset_cap, list(OFFSET_CAPS))
         names: list[str] = []
         for site in self.sites:
             if site.body == "hand" and site.directions == WORLD_SIX and site.frame == "world":
@@ -217,6 +225,7 @@ class SensorLayout:
             name=PAPER_LAYOUT.name,
             reading="distance",
             joint_inputs=False,
+            offset_cap="components",
             sites=(replace(site, frame="world"),),
         )
         return site.frame if plain == PAPER_LAYOUT else None
@@ -250,8 +259,11 @@ class SensorLayout:
         return replace(self, noise_cm=0.0, dropout=0.0, seed=0)
 
     def range_sensors(self) -> SensorLayout:
-        """The same range sensors without the joint inputs (what a sensor reader reads)."""
-        return replace(self, joint_inputs=False) if self.joint_inputs else self
+        """The same range sensors without the joint inputs and with the paper's offset cap
+        (what a sensor reader reads)."""
+        if not self.joint_inputs and self.offset_cap == "components":
+            return self
+        return replace(self, joint_inputs=False, offset_cap="components")
 
     def replace(self, **changes: Any) -> SensorLayout:
         """This layout with some settings changed (e.g. ``noise_cm=1.0, dropout=0.05``)."""
@@ -279,6 +291,7 @@ class SensorLayout:
             # Written only when not the paper's, so older layouts' dicts stay as they were.
             **({"reading": self.reading} if self.reading != "distance" else {}),
             **({"joint_inputs": True} if self.joint_inputs else {}),
+            **({"offset_cap": self.offset_cap} if self.offset_cap != "components" else {}),
         }
 
     @classmethod
@@ -304,6 +317,7 @@ class SensorLayout:
                 int(data.get("seed", 0)),
                 data.get("reading", "distance"),
                 data.get("joint_inputs", False),
+                data.get("offset_cap", "components"),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidArgument(f"not a sensor layout: {exc}") from exc
@@ -362,6 +376,14 @@ PAPER_JOINTS_LAYOUT = PAPER_LAYOUT.replace(name="paper_joints", joint_inputs=Tru
 #: ``paper_joints`` primary).
 CAMERA_JOINTS_LAYOUT = PAPER_CAMERA_LAYOUT.replace(name="camera_joints", joint_inputs=True)
 
+#: The paper's inputs with the target offset capped as a whole, keeping its direction
+#: (``offset_cap="direction"``; *beyond the paper*, ``docs/recipes.md``), and ``paper_camera``
+#: so capped (the reflex's layout after a ``paper_direction`` primary).
+PAPER_DIRECTION_LAYOUT = PAPER_LAYOUT.replace(name="paper_direction", offset_cap="direction")
+CAMERA_DIRECTION_LAYOUT = PAPER_CAMERA_LAYOUT.replace(
+    name="camera_direction", offset_cap="direction"
+)
+
 #: The shipped layouts by name.
 LAYOUTS: dict[str, SensorLayout] = {
     "paper": PAPER_LAYOUT,
@@ -374,6 +396,8 @@ LAYOUTS: dict[str, SensorLayout] = {
     "camera_30cm": CAMERA_30CM_LAYOUT,
     "paper_joints": PAPER_JOINTS_LAYOUT,
     "camera_joints": CAMERA_JOINTS_LAYOUT,
+    "paper_direction": PAPER_DIRECTION_LAYOUT,
+    "camera_direction": CAMERA_DIRECTION_LAYOUT,
 }
 
 

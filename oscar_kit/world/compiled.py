@@ -532,10 +532,16 @@ def _norm_fuses() -> bool | None:
             [float(np.sqrt(_fma_py(x[2], x[2], _fma_py(x[1], x[1], x[0] * x[0])))) for x in o]
         )
         plain = np.sqrt(o[:, 0] * o[:, 0] + o[:, 1] * o[:, 1] + o[:, 2] * o[:, 2])
-        _FUSES["norm"] = (
-            True if np.array_equal(fused, want) else False if np.array_equal(plain, want) else None
-        )
+        _FUSES["norm"] = _order_of(want, fused, plain)
     return _FUSES["norm"]
+
+
+def _order_of(want: FloatArray, fused: FloatArray, plain: FloatArray) -> bool | None:
+    """``True`` if numpy's results ``want`` equal the fused order's, ``False`` if the plain
+    order's, ``None`` if neither's (bit for bit)."""
+    if np.array_equal(fused, want):
+        return True
+    return False if np.array_equal(plain, want) else None
 
 
 def _fma_py(a: float, b: float, c: float) -> float:
@@ -930,9 +936,7 @@ def _travel_fuses(mover: MoveChecker) -> bool | None:
                 acc = _fma_py(float(row[k]), float(lever[k]), acc)
                 acc_plain = acc_plain + float(row[k]) * float(lever[k])
             fused[r], plain[r] = acc, acc_plain
-        _FUSES[key] = (
-            True if np.array_equal(fused, want) else False if np.array_equal(plain, want) else None
-        )
+        _FUSES[key] = _order_of(want, fused, plain)
     return _FUSES[key]
 
 

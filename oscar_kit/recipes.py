@@ -51,8 +51,9 @@ class Recipe:
     name: str
     summary: str
     knobs: tuple[Knob, ...]
-    #: Per stage or collision mode, knobs that replace the recipe's there (e.g. fewer
-    #: secondary generations), applied in this order.
+    #: Per stage (``"secondary"``), collision mode (``"full_arm"``) or both
+    #: (``"full_arm/primary"``), knobs that replace the recipe's there (e.g. fewer secondary
+    #: generations), applied in this order.
     stage_knobs: tuple[tuple[str, tuple[Knob, ...]], ...] = ()
 
     def settings(self, stage: str = "primary", mode: str = "hand") -> dict[str, Any]:
@@ -60,7 +61,7 @@ class Recipe:
         (``params`` nested)."""
         knobs = dict((k.name, k) for k in self.knobs)
         for name, extra in self.stage_knobs:
-            if name in (stage, mode):
+            if name in (stage, mode, f"{mode}/{stage}"):
                 knobs.update((k.name, k) for k in extra)
         out: dict[str, Any] = {}
         for knob in knobs.values():
@@ -301,31 +302,34 @@ RECIPES: dict[str, Recipe] = {
                         "polish_generations",
                         0,
                         "beyond the paper",
-                        "no polish in full-arm mode yet: its trials step through the "
-                        "lock-step loop, with python-fcl's narrow phase between the compiled "
-                        "steps (hand mode runs each trial in one fused compiled loop, 6-7x "
-                        "the moves per second), so a generation takes about 1 s, 3x a "
-                        "hand-mode one. Measured with the arm layout (5 runs, 300 "
-                        "generations): +9.5 points within 10 cm on test, collisions +1.5 "
-                        "(docs/sensor_layouts.md); adopting it needs the full-arm runs of "
-                        "the reproduction evolved again.",
+                        "no polish of the secondary in full-arm mode yet: a full-arm CMA-ES "
+                        "generation takes about 2 s (two runs side by side), 3x a hand-mode "
+                        "one, and a secondary's trials run the primary first.",
+                    ),
+                ),
+            ),
+            (
+                "full_arm/primary",
+                (
+                    Knob(
+                        "polish_generations",
+                        300,
+                        "beyond the paper",
+                        "300 CMA-ES generations after SANE in full-arm mode (600 in hand mode; "
+                        "a full-arm generation costs about 3x a hand-mode one): over the first "
+                        "4 runs of this recipe, paired, 63.7% -> 67.7% within 10 cm on the "
+                        "validation protocol, every run gaining (docs/sensor_layouts.md).",
                     ),
                     Knob(
                         "reflex_generations",
-                        0,
+                        300,
                         "beyond the paper",
-                        "no reflex in full-arm mode yet, for the polish's reason; its sensors "
-                        "stay on the design's world axes. Measured after that polish (arm "
-                        "layout, 5 runs, 300 generations): collisions -2.2 points on test, "
-                        "reaching unchanged.",
+                        "300 reflex generations after the polish in full-arm mode, the sensors "
+                        "turned to the hand frame as in hand mode (both stages then read them "
+                        "there): over the same 4 runs, collisions on the validation protocol "
+                        "22.7% -> 19.4% and reaching 67.7% -> 69.5%; on test, collisions "
+                        "21.4% -> 18.0% (DLS: 22.0%) (docs/sensor_layouts.md).",
                     ),
-                    Knob(
-                        "sensors",
-                        "paper",
-                        "paper",
-                        "the design's six hand sensors on world axes, in both stages.",
-                    ),
-                    Knob("reflex_sensors", None, "paper", "no reflex, no turned sensors."),
                 ),
             ),
         ),

@@ -30,10 +30,18 @@ def test_default_recipe_and_overrides() -> None:
     assert default.select_on == "validation"  # the test set only reports
     secondary = recipe_config("default", stage="secondary", primary_path="p.npz")
     assert secondary.generations == 200 and default.generations == 600
-    # The polish runs where rollouts are compiled (hand mode), not on full-arm's numpy loop.
+    # The polish: 600 generations in hand mode, 300 in full-arm mode (3x the cost per
+    # generation), none for a full-arm secondary; none in the paper's recipe.
     assert recipe_config("default").polish_generations == 600
-    assert default.polish_generations == 0
+    assert default.polish_generations == 300
+    full_arm_secondary = recipe_config(
+        "default", stage="secondary", mode="full_arm", primary_path="p.npz"
+    )
+    assert full_arm_secondary.polish_generations == 0
+    assert full_arm_secondary.reflex_generations == 0
+    assert full_arm_secondary.generations == 200
     assert recipe_config("paper").polish_generations == 0
+    assert recipe_config("paper", mode="full_arm").polish_generations == 0
     # Hand mode: the reflex turns the primary's sensors to the hand frame, and the secondary
     # reads them there; other sensors asked for are the reflex's too.
     hand = recipe_config("default")
@@ -41,7 +49,10 @@ def test_default_recipe_and_overrides() -> None:
     assert recipe_config("default", stage="secondary", primary_path="p.npz").sensors == (
         "paper_camera"
     )
-    assert default.reflex_generations == 0 and default.sensors == "paper"
+    # Full-arm mode likewise, with a shorter reflex; both stages then read the turned sensors.
+    assert default.reflex_generations == 300 and default.sensors == "paper"
+    assert default.reflex_sensors == "paper_camera"
+    assert full_arm_secondary.sensors == "paper_camera"
     arm = recipe_config("default", sensors="arm")
     assert arm.sensors == "arm" and arm.reflex_sensors is None and arm.reflex_generations
 

@@ -316,8 +316,8 @@ RECIPES: dict[str, Recipe] = {
                         300,
                         "beyond the paper",
                         "300 CMA-ES generations after SANE in full-arm mode (600 in hand mode; "
-                        "a full-arm generation costs about 3x a hand-mode one): over the first "
-                        "4 runs of this recipe, paired, 63.7% -> 67.7% within 10 cm on the "
+                        "a full-arm generation costs about 3x a hand-mode one): over 5 runs "
+                        "of this recipe, paired, 63.6% -> 67.1% within 10 cm on the "
                         "validation protocol, every run gaining (docs/sensor_layouts.md).",
                     ),
                     Knob(
@@ -326,9 +326,10 @@ RECIPES: dict[str, Recipe] = {
                         "beyond the paper",
                         "300 reflex generations after the polish in full-arm mode, the sensors "
                         "turned to the hand frame as in hand mode (both stages then read them "
-                        "there): over the same 4 runs, collisions on the validation protocol "
-                        "22.7% -> 19.4% and reaching 67.7% -> 69.5%; on test, collisions "
-                        "21.4% -> 18.0% (DLS: 22.0%) (docs/sensor_layouts.md).",
+                        "there): over the same 5 runs, collisions on the validation protocol "
+                        "22.8% -> 19.9% and reaching 67.1% -> 68.7%, every run gaining in "
+                        "both; on test, collisions 21.6% -> 18.5% (DLS: 22.0%) "
+                        "(docs/sensor_layouts.md).",
                     ),
                 ),
             ),

@@ -8,9 +8,11 @@ mode (:class:`~oscar_kit.controller.TwoStageController`, :func:`pretrained_two_s
 They come from the reproduction of the ``default`` recipe (``oscar-kit reproduce``: 10 runs in
 hand mode, 3 in full-arm mode; ``docs/reproduction/``): per mode, the run whose primary did best
 on the validation protocol over training targets (:func:`oscar_kit.reproduce.select_run`; the
-test set plays no part), its primary and the secondary evolved on it: seed 8 in hand mode
-(SANE, then the recipe's CMA-ES polish, ``metadata["polish"]``), seed 1 in full-arm mode. They
-were evolved, and are replayed, under saturating joint limits.
+test set plays no part), its primary and the secondary evolved on it: seed 8 in hand mode,
+seed 0 in full-arm mode. Each primary is SANE's network, then the recipe's CMA-ES polish
+(``metadata["polish"]``) and its reflex, which reads the sensors in the hand's frame
+(``paper_camera``; its secondary reads them there too). They were evolved, and are replayed,
+under saturating joint limits and the sensor layout they record.
 """
 
 from __future__ import annotations

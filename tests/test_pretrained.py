@@ -14,7 +14,7 @@ import oscar_kit as ok
 from oscar_kit.errors import FileFormatError, UnknownName
 from oscar_kit.pretrained import pretrained_two_stage
 
-SHIPPED_SEED = {"hand": 8, "full_arm": 1}
+SHIPPED_SEED = {"hand": 8, "full_arm": 0}
 
 
 def test_shipped_controllers_and_provenance() -> None:
@@ -78,11 +78,14 @@ def test_two_stage_hand_on_the_full_protocol(robot) -> None:
 
 
 def test_full_arm_controllers_on_the_full_protocol(robot) -> None:
+    # The polished, reflex primary reads the hand-frame sensors, and so does its secondary.
+    assert ok.load_pretrained("primary", "full_arm").layout.name == "paper_camera"
+    assert ok.load_pretrained("secondary", "full_arm").layout.name == "paper_camera"
     primary = ok.evaluate(ok.load_pretrained("primary", "full_arm"), mode="full_arm", robot=robot)
-    assert primary.pct_within_10cm == pytest.approx(66.269, abs=1e-3)
-    assert primary.pct_collision == pytest.approx(22.998, abs=1e-3)
+    assert primary.pct_within_10cm == pytest.approx(71.210, abs=1e-3)
+    assert primary.pct_collision == pytest.approx(15.673, abs=1e-3)
+    assert primary.mean_final_distance_cm == pytest.approx(22.201, abs=1e-3)
     both = ok.evaluate(pretrained_two_stage("full_arm"), mode="full_arm", robot=robot, max_moves=80)
-    assert both.pct_within_10cm == pytest.approx(69.165, abs=1e-3)
-    # With the decision dead band (controller.DEAD_BAND): 27.087% and 21.445 cm before it.
-    assert both.pct_within_1cm == pytest.approx(26.917, abs=1e-3)
-    assert both.mean_final_distance_cm == pytest.approx(21.434, abs=1e-3)
+    assert both.pct_within_10cm == pytest.approx(73.424, abs=1e-3)
+    assert both.pct_within_1cm == pytest.approx(26.065, abs=1e-3)
+    assert both.mean_final_distance_cm == pytest.approx(19.405, abs=1e-3)

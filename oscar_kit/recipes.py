@@ -303,8 +303,9 @@ RECIPES: dict[str, Recipe] = {
                         0,
                         "beyond the paper",
                         "no polish of the secondary in full-arm mode yet: a full-arm CMA-ES "
-                        "generation takes about 2 s (two runs side by side), 3x a hand-mode "
-                        "one, and a secondary's trials run the primary first.",
+                        "generation of the primary takes about 1 s alone (up to 2.6 s with two "
+                        "runs side by side), 5x a hand-mode one, and a secondary's trials run "
+                        "the primary first.",
                     ),
                 ),
             ),
@@ -316,7 +317,7 @@ RECIPES: dict[str, Recipe] = {
                         300,
                         "beyond the paper",
                         "300 CMA-ES generations after SANE in full-arm mode (600 in hand mode; "
-                        "a full-arm generation costs about 3x a hand-mode one): over 5 runs "
+                        "a full-arm generation costs about 5x a hand-mode one): over 5 runs "
                         "of this recipe, paired, 63.6% -> 67.1% within 10 cm on the "
                         "validation protocol, every run gaining (docs/sensor_layouts.md).",
                     ),

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import pytest
 
+from oscar_kit.collision import MODES
 from oscar_kit.errors import OscarError
 from oscar_kit.evolution import EvolutionConfig
+from oscar_kit.evolution.config import STAGES
 from oscar_kit.recipes import RECIPES, get_recipe, knob_table, recipe_config
 
 
@@ -69,8 +71,12 @@ def test_every_knob_is_labelled_and_explained() -> None:
         # A default knob that differs from the paper's value is never labelled "paper".
         if knob.name in paper and knob.value != paper[knob.name].value:
             assert knob.label != "paper", knob.name
+    # A stage-knob key names a stage, a mode, or both ("full_arm/primary"); a misspelt key
+    # would never apply.
+    places = {*STAGES, *MODES, *(f"{m}/{s}" for m in MODES for s in STAGES)}
     for recipe in RECIPES.values():
-        for _, knobs in recipe.stage_knobs:
+        for where, knobs in recipe.stage_knobs:
+            assert where in places, where
             for knob in knobs:
                 assert knob.label in ("paper", "within the paper", "beyond the paper")
                 assert len(knob.why) > 20

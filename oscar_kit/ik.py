@@ -29,6 +29,10 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Largest disagreement with Pinocchio accepted when checking the closed form [m].
 MODEL_TOLERANCE_M = 1e-9
+#: A joint travel within this many steps of a whole number of steps counts as that number
+#: (:meth:`ElbowArmIK.full_pace_moves`; near a straight arm the closed form is exact only
+#: to about 1e-8 rad).
+MOVE_TOLERANCE = 1e-6
 
 
 class ElbowArmIK:
@@ -127,5 +131,29 @@ class ElbowArmIK:
         here = np.asarray(q, dtype=np.float64)
         return np.array(sols[int(np.argmin(np.max(np.abs(sols - here), axis=1)))])
 
+    def full_pace_moves(self, target: npt.ArrayLike, q: npt.ArrayLike, step_rad: float) -> int:
+        """The fewest moves of at most ``step_rad`` per joint from controlled-joint values
+        ``q`` [rad] to a solution of ``target`` [m]: ``ceil(max_j |q*_j - q_j| / step_rad)``
+        with ``q*`` the :meth:`nearest` solution, every joint moving at the full step toward
+        it. Obstacles and the floor are ignored: it is the move budget a trial needs at
+        least, not a path.
 
-__all__ = ["MODEL_TOLERANCE_M", "ElbowArmIK"]
+        Raises:
+            InvalidArgument: ``step_rad`` is not a finite number > 0, or ``target`` is out of
+                reach within the joint limits.
+        """
+        step = float(step_rad)
+        if not (math.isfinite(step) and step > 0.0):
+            raise InvalidArgument(f"step_rad must be a finite number > 0 [rad], got {step_rad!r}")
+        goal = self.nearest(target, q)
+        if goal is None:
+            raise InvalidArgument(
+                f"target {np.asarray(target).tolist()} [m] is out of reach within the joint "
+                "limits; a trial's target must be reachable"
+            )
+        travel = float(np.max(np.abs(goal - np.asarray(q, dtype=np.float64))))
+        # A travel a rounding error past a whole number of steps takes no extra move.
+        return math.ceil(travel / step - MOVE_TOLERANCE)
+
+
+__all__ = ["MODEL_TOLERANCE_M", "MOVE_TOLERANCE", "ElbowArmIK"]

@@ -50,6 +50,26 @@ def test_out_of_reach_and_bad_targets(ik: ElbowArmIK) -> None:
         ik.solutions([0.1, np.nan, 0.2])
 
 
+def test_full_pace_moves_count_the_largest_joint_change(robot, rng) -> None:
+    # From a configuration to a target reached by changing it by delta, the nearest solution
+    # is that configuration (a small change), so the count is ceil(max |delta| / step).
+    ik = ElbowArmIK(robot)
+    step = np.radians(5.0)
+    for q in rng.uniform(robot.lower[:3] + 0.5, robot.upper[:3] - 0.5, size=(50, 3)):
+        delta = rng.uniform(-0.2, 0.2, size=3)
+        target = robot.hand_position(robot.full_q(q + delta))
+        if np.max(np.abs(ik.nearest(target, q) - (q + delta))) > 1e-7:
+            continue  # another solution is nearer: the count is then smaller, checked below
+        assert ik.full_pace_moves(target, q, step) == int(np.ceil(np.max(np.abs(delta)) / step))
+    q = np.zeros(3)
+    target = robot.hand_position(robot.full_q(q))
+    assert ik.full_pace_moves(target, q, step) == 0
+    with pytest.raises(InvalidArgument, match="out of reach"):
+        ik.full_pace_moves([3.0, 0.0, 0.6], q, step)
+    with pytest.raises(InvalidArgument, match="step_rad must be a finite number > 0"):
+        ik.full_pace_moves(target, q, 0.0)
+
+
 def test_another_layout_is_refused(tmp_path) -> None:
     # An elbow offset sideways breaks the planar closed form: refused, not solved wrongly.
     text = ok.default_urdf_path().read_text()

@@ -9,7 +9,9 @@ import pytest
 
 from oscar_kit.errors import InvalidArgument
 from oscar_kit.evolution import EvolutionConfig, EvolutionRun
-from oscar_kit.evolution.polish import Polish, selection_trials
+from oscar_kit.evolution.polish import Polish, polish_trials, selection_trials
+from oscar_kit.evolution.trials import moves_needed
+from oscar_kit.ik import ElbowArmIK
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.sane import SANEParams
 from oscar_kit.task import OUTCOMES
@@ -131,6 +133,9 @@ def test_a_polish_does_not_continue_from_a_longer_or_unselected_one(robot, tmp_p
         ("polish_sigma", 0.0, "polish_sigma must be a finite number > 0"),
         ("polish_sigma", float("nan"), "polish_sigma must be a finite number > 0"),
         ("polish_select_every", True, "polish_select_every must be a positive integer"),
+        ("polish_far", 1.5, r"polish_far must be a share in \[0, 1\]"),
+        ("polish_far", -0.1, "polish_far must be a finite number >= 0"),
+        ("polish_far_moves", 0, "polish_far_moves must be a positive integer"),
     ],
 )
 def test_bad_polish_settings_are_refused(field, value, message):
@@ -151,3 +156,30 @@ def test_a_secondary_is_polished_on_the_1cm_criterion(robot, tmp_path):
     within = (out.final_distance_cm < 1.0) & (out.outcome != OUTCOMES.index("collision"))
     selection = result.best.metadata["polish"]["selection"]
     assert 100.0 * within.mean() == pytest.approx(selection["best_select_pct_within"])
+
+
+def test_far_polish_trials_are_natural_draws_then_long_turns(robot, tmp_path):
+    # polish_far: the first trials are the natural ones, bit for bit; the rest are the first
+    # later candidates needing polish_far_moves full-step moves, counted here again by hand.
+    far = _config(polish_trials=40, polish_far=0.5, polish_far_moves=20)
+    run = EvolutionRun(far, tmp_path / "far", robot=robot, progress=False)
+    natural = polish_trials(_config(polish_trials=40), run.runner, 5)
+    trials = polish_trials(far, run.runner, 5)
+    assert len(trials) == 40
+    np.testing.assert_array_equal(trials.start_q[:20], natural.start_q[:20])
+    np.testing.assert_array_equal(trials.target[:20], natural.target[:20])
+    ik = ElbowArmIK(robot)
+    step = np.radians(5.0)
+    for q, target in zip(trials.start_q[20:], trials.target[20:], strict=True):
+        travel = min(np.max(np.abs(s - q[:3])) for s in ik.solutions(target))
+        assert np.ceil(travel / step) >= 20
+    counts = moves_needed(ik, natural)
+    assert 0 < np.count_nonzero(counts >= 20) < 40  # natural draws mix both kinds
+    again = polish_trials(far, run.runner, 5)
+    np.testing.assert_array_equal(again.start_q, trials.start_q)
+    run.close()
+
+
+def test_far_polish_trials_are_for_the_primary_only(tmp_path):
+    with pytest.raises(InvalidArgument, match="polish_far .* must be 0 for the secondary"):
+        _config(stage="secondary", primary_path=str(tmp_path / "p.npz"), polish_far=0.3)

@@ -53,15 +53,6 @@ def _classes(distance_cm: np.ndarray, outcome: np.ndarray) -> dict[str, np.ndarr
     }
 
 
-def _moves_needed(ik: ElbowArmIK, idx: list[int], trial: Trial) -> int:
-    """Full-pace moves from the trial's start to the nearest IK solution of its target."""
-    q = trial.start_q[idx]
-    goal = ik.nearest(trial.target, q)
-    if goal is None:
-        raise ValueError(f"target {trial.target.tolist()} is out of reach")
-    return int(np.ceil(np.max(np.abs(goal - q)) / np.radians(PRIMARY_STEP_DEG)))
-
-
 def _baseline_runs(
     robot: ok.Oscar6, trials: list[Trial], scenes: list[ok.Scene], name: str
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -83,7 +74,8 @@ def main(paths: list[str], json_path: str | None) -> None:
     boxes = list(paper_scenes())
     free = [ok.Scene(obstacles=[], floor=True)] * len(boxes)
     ik = ElbowArmIK(robot)
-    needed = np.array([_moves_needed(ik, list(robot.controlled), t) for t in trials])
+    idx, step = list(robot.controlled), np.radians(PRIMARY_STEP_DEG)
+    needed = np.array([ik.full_pace_moves(t.target, t.start_q[idx], step) for t in trials])
     starts = np.array([t.start_q for t in trials])
     targets = np.array([t.target for t in trials])
     hands = np.array([robot.hand_position(q) for q in starts])

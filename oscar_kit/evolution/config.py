@@ -47,6 +47,8 @@ POLISH_KNOBS = (
     "polish_sigma",
     "polish_select_trials",
     "polish_select_every",
+    "polish_far",
+    "polish_far_moves",
 )
 #: The reflex stage's own settings (:mod:`oscar_kit.evolution.reflex`; it is sized by the
 #: polish's trial, population and selection settings).
@@ -80,6 +82,8 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "polish_sigma": 0.3,
     "polish_select_trials": 500,
     "polish_select_every": 10,
+    "polish_far": 0.0,
+    "polish_far_moves": 25,
     "reflex_generations": 0,
     "reflex_sensors": None,
     "reflex_blocked": 0.5,
@@ -207,6 +211,13 @@ class EvolutionConfig:
             its best network by.
         polish_select_every: Score the search's mean on the selection trials (and checkpoint)
             every this many generations (the reflex's too).
+        polish_far: The share of the polish's training trials drawn from those that need at
+            least ``polish_far_moves`` moves at the full step (the long turns; *beyond the
+            paper*, whose trials follow the natural distribution, where about one in five
+            needs 25 or more). The selection trials stay natural draws. Primary stage only.
+        polish_far_moves: What "far" means for ``polish_far``: the fewest full-step moves from
+            the start to the nearest IK solution of the target
+            (:meth:`~oscar_kit.ik.ElbowArmIK.full_pace_moves`).
         reflex_generations: After SANE (and the polish, if any), teach the primary to avoid
             for this many CMA-ES generations on its sensor-to-hidden weights alone, with its
             behaviour in free space held fixed (:mod:`oscar_kit.evolution.reflex`; *beyond the
@@ -258,6 +269,8 @@ class EvolutionConfig:
     polish_sigma: float = 0.3
     polish_select_trials: int = 500
     polish_select_every: int = 10
+    polish_far: float = 0.0
+    polish_far_moves: int = 25
     reflex_generations: int = 0
     reflex_sensors: str | None = None
     reflex_blocked: float = 0.5
@@ -284,10 +297,17 @@ class EvolutionConfig:
         object.__setattr__(
             self, "reflex_penalty", _check_number("reflex_penalty", self.reflex_penalty, ">= 0")
         )
-        share = _check_number("reflex_blocked", self.reflex_blocked, ">= 0")
-        if share > 1.0:
-            raise InvalidArgument(f"reflex_blocked must be a share in [0, 1], got {share!r}")
-        object.__setattr__(self, "reflex_blocked", share)
+        for name in ("reflex_blocked", "polish_far"):
+            share = _check_number(name, getattr(self, name), ">= 0")
+            if share > 1.0:
+                raise InvalidArgument(f"{name} must be a share in [0, 1], got {share!r}")
+            object.__setattr__(self, name, share)
+        _check_integer("polish_far_moves", self.polish_far_moves, 1)
+        if self.polish_far and self.stage != "primary":
+            raise InvalidArgument(
+                "polish_far draws the primary's long turns: it must be 0 for the "
+                f"{self.stage} stage, got {self.polish_far!r}"
+            )
         check_choice("reflex blocked-trial rule", self.reflex_blocked_rule, BLOCKED_RULES)
         if self.reflex_generations and self.stage != "primary":
             raise InvalidArgument(

@@ -31,8 +31,16 @@ import numpy.typing as npt
 
 from oscar_kit.errors import FileFormatError, InvalidArgument
 from oscar_kit.evolution.config import EvolutionConfig
-from oscar_kit.evolution.trials import Outcomes, TrialRunner, TrialSet, sample_trials
+from oscar_kit.evolution.trials import (
+    Outcomes,
+    TrialRunner,
+    TrialSet,
+    draw_with_share,
+    moves_needed,
+    sample_trials,
+)
 from oscar_kit.files import temporary_path
+from oscar_kit.ik import ElbowArmIK
 from oscar_kit.network import ControllerNetwork, decode_neurons
 from oscar_kit.targets import paper_targets
 from oscar_kit.task import OUTCOMES
@@ -73,14 +81,31 @@ def selection_trials(config: EvolutionConfig, runner: TrialRunner) -> TrialSet:
     return sample_trials(runner.robot, paper_targets().train, rngs, runner)
 
 
-def polish_trials(config: EvolutionConfig, runner: TrialRunner, generation: int) -> TrialSet:
-    """The common training trials of polish generation ``generation``, from
-    ``(seed, 7, generation, j)``."""
-    rngs = [
-        np.random.default_rng([config.seed, _STREAM_POLISH, generation, j])
-        for j in range(config.polish_trials)
-    ]
-    return sample_trials(runner.robot, paper_targets().train, rngs, runner)
+def polish_trials(
+    config: EvolutionConfig, runner: TrialRunner, generation: int, ik: ElbowArmIK | None = None
+) -> TrialSet:
+    """The common training trials of polish generation ``generation``: candidate ``j`` is
+    drawn from ``(seed, 7, generation, j)``. The first candidates are natural draws; with
+    ``config.polish_far``, that share of the trials are the first candidates after them that
+    need at least ``config.polish_far_moves`` full-step moves (:func:`moves_needed`, by
+    ``ik``, made from the runner's robot if not given)."""
+
+    def draw(lo: int, hi: int) -> TrialSet:
+        rngs = [
+            np.random.default_rng([config.seed, _STREAM_POLISH, generation, j])
+            for j in range(lo, hi)
+        ]
+        return sample_trials(runner.robot, paper_targets().train, rngs, runner)
+
+    if not config.polish_far:
+        return draw(0, config.polish_trials)
+    solver = ElbowArmIK(runner.robot) if ik is None else ik
+
+    def far(pool: TrialSet) -> npt.NDArray[np.bool_]:
+        return moves_needed(solver, pool) >= config.polish_far_moves
+
+    what = f"needing {config.polish_far_moves} moves or more (polish_far)"
+    return draw_with_share(draw, config.polish_trials, config.polish_far, far, what, 6)
 
 
 #: The selection criterion [cm] per stage.
@@ -133,6 +158,7 @@ class Polish:
         self.fitness = fitness
         self.path = out_dir / self.checkpoint
         self._select = selection_trials(config, runner)
+        self._ik = ElbowArmIK(runner.robot) if config.polish_far else None
         #: CMA-ES generations done by the last :meth:`run` call.
         self.done = 0
 
@@ -158,7 +184,7 @@ class Polish:
 
     def trials(self, generation: int) -> TrialSet:
         """The common training trials of a CMA-ES generation."""
-        return polish_trials(self.config, self.runner, generation)
+        return polish_trials(self.config, self.runner, generation, self._ik)
 
     def network(self, point: FloatArray, metadata: dict[str, Any]) -> ControllerNetwork:
         """The network at a search point (here: the start network with other gene weights)."""

@@ -49,6 +49,7 @@ from oscar_kit.evolution.trials import (
     TrialRunner,
     TrialSet,
     boxes_in_the_way,
+    draw_with_share,
     sample_trials,
 )
 from oscar_kit.network import ControllerNetwork
@@ -61,9 +62,6 @@ FloatArray = npt.NDArray[np.float64]
 _STREAM_REFLEX = 8
 CHECKPOINT = "reflex_checkpoint.pkl"
 _COLLISION = OUTCOMES.index("collision")
-#: Candidate draws per blocked trial after which the reflex gives up (one in eight natural
-#: draws has the box in the way).
-_MAX_DRAWS_PER_TRIAL = 1000
 
 
 def reflex_layout(config: EvolutionConfig, start: ControllerNetwork) -> SensorLayout:
@@ -189,9 +187,6 @@ class Reflex(Polish):
         which the start network collides (``reflex_blocked_rule="start_collides"``).
         """
         cfg = self.config
-        n = cfg.polish_trials
-        n_blocked = round(cfg.reflex_blocked * n)
-        n_free = n - n_blocked
 
         def draw(lo: int, hi: int) -> TrialSet:
             rngs = [
@@ -200,24 +195,8 @@ class Reflex(Polish):
             ]
             return sample_trials(self.runner.robot, paper_targets().train, rngs, self.runner)
 
-        parts = [draw(0, n_free)]
-        found, lo = 0, n_free
-        while found < n_blocked:
-            if lo > n_free + _MAX_DRAWS_PER_TRIAL * n_blocked:
-                raise InvalidArgument(
-                    f"no {n_blocked} trials with the box in the way among "
-                    f"{lo - n_free} draws; lower reflex_blocked"
-                )
-            hi = lo + max(64, 10 * (n_blocked - found))
-            pool = draw(lo, hi)
-            rows = np.flatnonzero(self._in_the_way(pool))[: n_blocked - found]
-            parts.append(TrialSet(pool.placement[rows], pool.start_q[rows], pool.target[rows]))
-            found, lo = found + len(rows), hi
-        return TrialSet(
-            np.concatenate([p.placement for p in parts]),
-            np.concatenate([p.start_q for p in parts]),
-            np.concatenate([p.target for p in parts]),
-        )
+        what = "with the box in the way (reflex_blocked)"
+        return draw_with_share(draw, cfg.polish_trials, cfg.reflex_blocked, self._in_the_way, what)
 
     def _in_the_way(self, pool: TrialSet) -> npt.NDArray[np.bool_]:
         """Which trials of ``pool`` have the box in the way (``reflex_blocked_rule``): in the

@@ -3,7 +3,8 @@ networks on them through a rollout back-end (:class:`TrialRunner`)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,6 +17,7 @@ from oscar_kit.errors import (
     InvalidArgument,
 )
 from oscar_kit.evolution.config import EvolutionConfig
+from oscar_kit.ik import ElbowArmIK
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.reach.rules import ReachRules
 from oscar_kit.robot import Oscar6
@@ -33,6 +35,9 @@ _STREAM_TRAIN = 2
 _STREAM_TEST = 3
 _STREAM_COMMON = 4
 _STREAM_VALIDATION = 5
+#: Candidate draws per trial of a kind after which :func:`draw_with_share` gives up (one in
+#: eight natural draws has the box in the way; about one in five needs 25 moves or more).
+MAX_DRAWS_PER_TRIAL = 1000
 
 
 @dataclass(frozen=True, eq=False)
@@ -253,6 +258,63 @@ def boxes_in_the_way(runner: TrialRunner, trials: TrialSet, n: int = 32) -> npt.
             gap = o.distance(near).reshape(len(rows), n).min(axis=1)
             way[rows] |= gap < radius
     return way
+
+
+def moves_needed(
+    ik: ElbowArmIK, trials: TrialSet, step_deg: float = PRIMARY_STEP_DEG
+) -> npt.NDArray[np.int64]:
+    """For each trial, the fewest moves of at most ``step_deg`` per joint from its start to the
+    nearest IK solution of its target (:meth:`~oscar_kit.ik.ElbowArmIK.full_pace_moves`): the
+    part of the move budget the trial needs at least, obstacles aside."""
+    idx = list(ik.robot.controlled)
+    step = math.radians(step_deg)
+    return np.array(
+        [
+            ik.full_pace_moves(t, q[idx], step)
+            for q, t in zip(trials.start_q, trials.target, strict=True)
+        ],
+        dtype=np.int64,
+    ).reshape(len(trials))
+
+
+def draw_with_share(
+    draw: Callable[[int, int], TrialSet],
+    n: int,
+    share: float,
+    keep: Callable[[TrialSet], npt.NDArray[np.bool_]],
+    what: str,
+    draws_per_trial: int = 10,
+) -> TrialSet:
+    """``n`` trials, a ``share`` of them of a kind: candidates ``0 .. n_free - 1`` of
+    ``draw(lo, hi)`` (candidates ``lo .. hi - 1``) are the natural trials, then come the first
+    candidates from ``n_free`` on that ``keep`` accepts, ``round(share * n)`` of them. Each
+    candidate has its own generator, so the trials do not depend on how many candidates are
+    drawn at a time: ``draws_per_trial`` per trial still wanted (about the inverse of the
+    kind's natural share) only saves work.
+
+    Raises:
+        InvalidArgument: Fewer than one candidate in :data:`MAX_DRAWS_PER_TRIAL` is of the kind
+            (``what`` names it in the message).
+    """
+    n_kind = round(share * n)
+    n_free = n - n_kind
+    parts = [draw(0, n_free)]
+    found, lo = 0, n_free
+    while found < n_kind:
+        if lo > n_free + MAX_DRAWS_PER_TRIAL * n_kind:
+            raise InvalidArgument(
+                f"no {n_kind} trials {what} among {lo - n_free} draws; lower its share"
+            )
+        hi = lo + max(64, draws_per_trial * (n_kind - found))
+        pool = draw(lo, hi)
+        rows = np.flatnonzero(keep(pool))[: n_kind - found]
+        parts.append(TrialSet(pool.placement[rows], pool.start_q[rows], pool.target[rows]))
+        found, lo = found + len(rows), hi
+    return TrialSet(
+        np.concatenate([p.placement for p in parts]),
+        np.concatenate([p.start_q for p in parts]),
+        np.concatenate([p.target for p in parts]),
+    )
 
 
 def training_trials(

@@ -300,12 +300,15 @@ RECIPES: dict[str, Recipe] = {
                 (
                     Knob(
                         "polish_generations",
-                        0,
+                        300,
                         "beyond the paper",
-                        "no polish of the secondary in full-arm mode yet: a full-arm CMA-ES "
-                        "generation of the primary takes about 1 s alone (up to 2.6 s with two "
-                        "runs side by side), 5x a hand-mode one, and a secondary's trials run "
-                        "the primary first.",
+                        "300 CMA-ES generations of the secondary in full-arm mode (1,200 in "
+                        "hand mode; a full-arm generation costs about 5x a hand-mode one, and "
+                        "a secondary's trials run the primary first): over the 3 runs of the "
+                        "full-arm reproduction, paired, the mean final distance where the "
+                        "primary ended within 10 cm fell from 1.85 to 1.23 cm on the "
+                        "validation protocol and the trials within 1 cm rose from 28.6% to "
+                        "53.4%, every run gaining; about 12 min a run (docs/sensor_layouts.md).",
                     ),
                 ),
             ),

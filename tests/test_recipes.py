@@ -32,14 +32,16 @@ def test_default_recipe_and_overrides() -> None:
     assert default.select_on == "validation"  # the test set only reports
     secondary = recipe_config("default", stage="secondary", primary_path="p.npz")
     assert secondary.generations == 200 and default.generations == 600
-    # The polish: 600 generations in hand mode, 300 in full-arm mode (3x the cost per
-    # generation), none for a full-arm secondary; none in the paper's recipe.
+    # The polish: 600 generations in hand mode, 300 in full-arm mode (5x the cost per
+    # generation); the secondary's 1,200 in hand mode, 300 in full-arm mode; none in the
+    # paper's recipe.
     assert recipe_config("default").polish_generations == 600
     assert default.polish_generations == 300
     full_arm_secondary = recipe_config(
         "default", stage="secondary", mode="full_arm", primary_path="p.npz"
     )
-    assert full_arm_secondary.polish_generations == 0
+    assert full_arm_secondary.polish_generations == 300
+    assert secondary.polish_generations == 1200
     assert full_arm_secondary.reflex_generations == 0
     assert full_arm_secondary.generations == 200
     assert recipe_config("paper").polish_generations == 0

@@ -82,6 +82,25 @@ def test_polish_checkpoint_of_other_settings_is_refused(robot, tmp_path):
         other.run(resume=True)
 
 
+def test_a_checkpoint_from_before_a_polish_knob_existed_resumes(robot, tmp_path):
+    # A checkpoint written before polish_far existed lacks it: it was made with the value the
+    # knob then had (no far draws), so it continues, bit for bit.
+    whole = EvolutionRun(_config(), tmp_path / "whole", robot=robot, progress=False).run()
+    EvolutionRun(_config(), tmp_path / "old", robot=robot, progress=False).run(stop_after=6)
+    path = tmp_path / "old" / "polish_checkpoint.pkl"
+    with path.open("rb") as fh:
+        state = pickle.load(fh)
+    for key in ("polish_far", "polish_far_moves"):
+        del state["settings"][key]
+    with path.open("wb") as fh:
+        pickle.dump(state, fh)
+    again = EvolutionRun(_config(), tmp_path / "old", robot=robot, progress=False)
+    np.testing.assert_array_equal(again.run(resume=True).best.weights, whole.best.weights)
+    far = EvolutionRun(_config(polish_far=0.5), tmp_path / "old", robot=robot, progress=False)
+    with pytest.raises(InvalidArgument, match="other polish settings"):
+        far.run(resume=True)
+
+
 def test_a_finished_polish_continues_into_a_longer_one_bit_for_bit(robot, tmp_path):
     whole = EvolutionRun(_config(), tmp_path / "whole", robot=robot, progress=False).run()
     EvolutionRun(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
@@ -91,6 +92,14 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "reflex_penalty": 1.0,
     "reflex_sigma": 0.5,
 }
+
+
+def with_legacy_defaults(saved: dict[str, Any], keys: Iterable[str]) -> dict[str, Any]:
+    """``saved`` (settings written by an earlier version) with each knob of ``keys`` it lacks
+    set to the one value that knob had before it existed (a checkpoint saved before a knob was
+    added was made with that value)."""
+    missing = {k: _LEGACY_DEFAULTS[k] for k in keys if k in _LEGACY_DEFAULTS and k not in saved}
+    return {**missing, **saved}
 
 
 def _check_integer(name: str, value: object, minimum: int) -> None:

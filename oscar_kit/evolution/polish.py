@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from oscar_kit.errors import FileFormatError, InvalidArgument
-from oscar_kit.evolution.config import EvolutionConfig
+from oscar_kit.evolution.config import EvolutionConfig, with_legacy_defaults
 from oscar_kit.evolution.trials import (
     Outcomes,
     TrialRunner,
@@ -238,7 +238,8 @@ class Polish:
         the number of generations, saved at a selection point no later than this search's end
         (its selections so far are then this search's too, and CMA-ES's path is the same, so
         the result is that of this search from the start, bit for bit)."""
-        theirs, mine = dict(state.get("settings") or {}), dict(self.settings)
+        mine = dict(self.settings)
+        theirs = with_legacy_defaults(dict(state.get("settings") or {}), mine)
         if theirs == mine:
             return True
         key = f"{self.name}_generations"

@@ -24,11 +24,13 @@ distance per generation, mean ± std per variant, and the final protocol numbers
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
 import os
-from collections.abc import Iterable, Mapping, Sequence
+import signal
+from collections.abc import Generator, Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -423,15 +425,18 @@ def run_specs(
         from tqdm import tqdm
 
         bar = tqdm(total=len(specs), desc=desc, unit="run")
-    for i, result in _execute_all(list(specs), workers, ray_address):
-        results[i] = result
-        if bar is not None:
-            row = result["row"]
-            bar.set_postfix_str(
-                f"{row['variant']} seed {row['seed']}: {row['pct_within_10cm']:.1f}% within 10 cm",
-                refresh=False,
-            )
-            bar.update(1)
+    # Closed at once if this loop is interrupted, so that the pool stops its runs now.
+    with contextlib.closing(_execute_all(list(specs), workers, ray_address)) as runs:
+        for i, result in runs:
+            results[i] = result
+            if bar is not None:
+                row = result["row"]
+                bar.set_postfix_str(
+                    f"{row['variant']} seed {row['seed']}: "
+                    f"{row['pct_within_10cm']:.1f}% within 10 cm",
+                    refresh=False,
+                )
+                bar.update(1)
     if bar is not None:
         bar.close()
     return [results[i] for i in range(len(specs))]
@@ -439,7 +444,7 @@ def run_specs(
 
 def _execute_all(
     specs: list[RunSpec], workers: int, ray_address: str | None
-) -> Iterable[tuple[int, dict[str, Any]]]:
+) -> Generator[tuple[int, dict[str, Any]], None, None]:
     if ray_address is not None:
         yield from _execute_ray(specs, workers, ray_address)
     elif workers == 1 or len(specs) <= 1:
@@ -449,13 +454,11 @@ def _execute_all(
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        from oscar_kit.rollout.parallel import die_with_parent
-
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(
             min(workers, len(specs)),
             mp_context=ctx,
-            initializer=die_with_parent,
+            initializer=_init_run_worker,
             initargs=(os.getpid(),),
         ) as pool:
             futures = {pool.submit(_execute, spec): i for i, spec in enumerate(specs)}
@@ -465,12 +468,32 @@ def _execute_all(
             except BaseException:
                 for future in futures:
                     future.cancel()
+                # Leaving the pool waits for the runs under way: interrupt them, so that each
+                # writes its checkpoint at once instead of running to its end (a SIGTERM
+                # reaches this process only; a Ctrl-C reaches the workers too).
+                _interrupt_workers(pool)
                 raise
+
+
+def _init_run_worker(parent_pid: int) -> None:
+    """A sweep worker: it ends with its parent, and an interrupt (SIGINT) stops its run with a
+    checkpoint even where SIGINT was ignored when the sweep started (a shell's background job)."""
+    from oscar_kit.rollout.parallel import die_with_parent
+
+    die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def _interrupt_workers(pool: Any) -> None:
+    """Send SIGINT to every worker process of a ``ProcessPoolExecutor``."""
+    for pid in list(getattr(pool, "_processes", None) or {}):
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGINT)
 
 
 def _execute_ray(
     specs: list[RunSpec], workers: int, address: str
-) -> Iterable[tuple[int, dict[str, Any]]]:
+) -> Generator[tuple[int, dict[str, Any]], None, None]:
     from oscar_kit.rollout.parallel import start_ray
 
     ray, started_here = start_ray(workers, address)

@@ -196,6 +196,47 @@ def test_workers_die_with_their_parent(tmp_path, sig) -> None:
         assert proc.returncode == -signal.SIGKILL
 
 
+def test_a_terminated_sweep_stops_its_runs_with_checkpoints(tmp_path) -> None:
+    # SIGTERM reaches the sweep's own process only. Its two runs (of 100,000 generations) must
+    # stop with their checkpoints instead of the sweep waiting for them to end.
+    out = tmp_path / "sweep"
+    settings = (
+        "params.n_neurons=40,params.n_blueprints=10,generations=100000,checkpoint_every=100000"
+    )
+    grid = ["--set", settings, "--variant", "a", "--seeds", "0-1", "--workers", "2"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "oscar_kit.cli", "sweep", *grid, "--json", "--out", str(out)],
+        env=_tiny_grid_env(tmp_path),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        runs = [out / "a" / f"seed{s}" for s in (0, 1)]
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not all((r / "config.json").exists() for r in runs):
+            time.sleep(0.2)
+        kids = _children(proc.pid)
+        assert all((r / "config.json").exists() for r in runs), "the runs did not start"
+        time.sleep(3.0)  # a few generations of each
+        os.kill(proc.pid, signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 143, stderr
+    assert "terminated" in _one_error_line(stderr)
+    deadline = time.monotonic() + 30  # the resource tracker ends a moment after the sweep
+    while time.monotonic() < deadline and any(_alive(k) for k in kids):
+        time.sleep(0.2)
+    assert not [k for k in kids if _alive(k)], "worker processes outlived the sweep"
+    for run in runs:
+        meta = json.loads(str(read_npz(run / CHECKPOINT, "c")["meta"]))
+        assert 1 <= len(meta["history"]) < 100000
+
+
 def test_ctrl_c_checkpoints_and_resume_repeats_the_uninterrupted_run(tmp_path) -> None:
     env = _tiny_grid_env(tmp_path)
     cmd = [sys.executable, "-m", "oscar_kit.cli", "evolve", *TINY_ARGS, "--seed", "5"]

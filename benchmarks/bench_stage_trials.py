@@ -1,5 +1,6 @@
 """CPU time to draw one generation's trials of the CMA-ES stages (the polish and the reflex of
-the ``default`` recipe, hand mode), and the reflex's box test per trial against the one-trial
+the ``default`` recipe, hand mode, and the polish with 40% long turns, ``polish_far=0.4``),
+and the reflex's box test per trial against the one-trial
 :func:`~oscar_kit.evolution.trials.box_in_the_way`, side by side in one run.
 
 Run: ``python benchmarks/bench_stage_trials.py [--generations G]``. A benchmark, not a test:
@@ -9,6 +10,7 @@ the main process draws these trials while the workers wait, so they count in a r
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 import time
 from collections.abc import Callable
@@ -42,6 +44,8 @@ def main() -> None:
     n = args.generations
     g = iter(range(10**6))
     polish_ms = cpu_ms(lambda: polish_trials(config, run.runner, next(g)), n)
+    far = dataclasses.replace(config, polish_far=0.4)
+    far_ms = cpu_ms(lambda: polish_trials(far, run.runner, next(g)), n)
     reflex_ms = cpu_ms(lambda: reflex.trials(next(g)), n)
     pool = reflex.trials(0)
     tasks = [run.runner.task(int(k), PRIMARY_STEP_DEG) for k in pool.placement]
@@ -52,6 +56,10 @@ def main() -> None:
         boxes_in_the_way(run.runner, pool), [box_in_the_way(run.runner.robot, *r) for r in rows]
     )
     print(f"polish trials ({config.polish_trials}): {polish_ms:.1f} ms CPU per generation")
+    print(
+        f"polish trials, {far.polish_far:.0%} needing {far.polish_far_moves}+ moves: "
+        f"{far_ms:.1f} ms ({far_ms / polish_ms:.1f}x)"
+    )
     print(
         f"reflex trials ({config.polish_trials}, {config.reflex_blocked:.0%} with the box in "
         f"the way): {reflex_ms:.1f} ms"

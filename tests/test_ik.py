@@ -55,12 +55,17 @@ def test_full_pace_moves_count_the_largest_joint_change(robot, rng) -> None:
     # is that configuration (a small change), so the count is ceil(max |delta| / step).
     ik = ElbowArmIK(robot)
     step = np.radians(5.0)
+    checked = 0
     for q in rng.uniform(robot.lower[:3] + 0.5, robot.upper[:3] - 0.5, size=(50, 3)):
         delta = rng.uniform(-0.2, 0.2, size=3)
         target = robot.hand_position(robot.full_q(q + delta))
-        if np.max(np.abs(ik.nearest(target, q) - (q + delta))) > 1e-7:
-            continue  # another solution is nearer: the count is then smaller, checked below
-        assert ik.full_pace_moves(target, q, step) == int(np.ceil(np.max(np.abs(delta)) / step))
+        moves = ik.full_pace_moves(target, q, step)
+        # Never more than the change that made the target (another solution may be nearer).
+        assert moves <= int(np.ceil(np.max(np.abs(delta)) / step))
+        if np.max(np.abs(ik.nearest(target, q) - (q + delta))) < 1e-7:
+            assert moves == int(np.ceil(np.max(np.abs(delta)) / step))
+            checked += 1
+    assert checked >= 40
     q = np.zeros(3)
     target = robot.hand_position(robot.full_q(q))
     assert ik.full_pace_moves(target, q, step) == 0

@@ -441,6 +441,7 @@ def test_the_hand_kernel_reads_the_paper_sensors_in_either_frame(robot) -> None:
     assert frames == {
         "paper": "world",
         "arm": None,
+        "arm_camera": None,
         "paper_20cm": None,
         "paper_camera": "body",
         "paper_proximity": "world",

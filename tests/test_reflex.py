@@ -113,6 +113,41 @@ def test_a_longer_range_leaves_free_space_alone(robot, tmp_path, reflex_sensors,
     np.testing.assert_array_equal(w_in[0][:, :3], start.w_in[:, :3])
 
 
+def test_a_network_grows_into_a_layout_that_sees_more(robot, tmp_path):
+    """``arm_camera`` after a ``paper_camera`` network: the six hand sensors keep their
+    weights as the first six of fourteen, the forearm's eight start at 0 (so the start
+    network is the old one), free space is left alone by every candidate, and what a forearm
+    sensor sees reaches the network."""
+    small, big = get_layout("paper_camera"), get_layout("arm_camera")
+    start = _network(9, "paper_camera")
+    cfg = _config(sensors="paper_camera", reflex_sensors="arm_camera", mode="full_arm")
+    run = EvolutionRun(cfg, tmp_path, robot=robot, progress=False)
+    reflex = Reflex(cfg, run.runner, start, run.fitness, tmp_path)
+    assert reflex.runner.rules.sensors == big
+    assert reflex.start_point().size == 16 * 14
+    rng = np.random.default_rng(9)
+    points = np.concatenate(
+        [reflex.start_point()[None], reflex.start_point() + rng.normal(size=(4, 16 * 14))]
+    )
+    w_in, w_out = reflex._matrices(points)
+    np.testing.assert_array_equal(w_in[0][:, :9], start.w_in)
+    np.testing.assert_array_equal(w_in[0][:, 9:], 0.0)
+    offsets = rng.uniform(-10.0, 10.0, size=(50, 3))
+    old = np.concatenate([offsets, np.full((50, small.n_sensors), 10.0)], axis=1)
+    free = np.concatenate([offsets, np.full((50, big.n_sensors), 10.0)], axis=1)
+    seen = free.copy()
+    seen[:, 12] = 4.0  # a forearm ray 4 cm from a box
+    for i in range(len(points)):
+        np.testing.assert_allclose(
+            forward(w_in[i], w_out[i], free), forward(start.w_in, start.w_out, old), atol=1e-12
+        )
+        same = np.allclose(forward(w_in[i], w_out[i], seen), forward(start.w_in, start.w_out, old))
+        assert same == (i == 0)
+    kept = reflex.network(points[1], {**start.metadata, "sensors": big.to_dict()})
+    assert kept.layout == big
+    assert kept.w_in.shape == (16, big.n_inputs)
+
+
 def test_reflex_trials_put_the_box_in_the_way(robot, tmp_path):
     from oscar_kit.evolution.trials import box_in_the_way
 
@@ -231,8 +266,8 @@ def test_final_protocol_replays_the_turned_sensors(robot, tmp_path):
 @pytest.mark.parametrize(
     ("changes", "message"),
     [
-        ({"reflex_sensors": "arm"}, "must have the network's sensor count"),
-        ({"reflex_sensors": "camera_proximity"}, "must have the network's sensor count"),
+        ({"sensors": "arm", "reflex_sensors": "paper_camera"}, "at least its sensors"),
+        ({"reflex_sensors": "camera_proximity"}, "must have the network's reading"),
         ({"reflex_sensors": "camera_direction"}, "joint inputs and offset cap"),
         ({"reflex_sensors": "nope"}, "valid sensor layouts are: 'paper'"),
         ({"reflex_blocked": 1.5}, r"reflex_blocked must be a share in \[0, 1\]"),
@@ -248,7 +283,7 @@ def test_bad_reflex_settings_are_refused(robot, tmp_path, changes, message):
         # ... and by the stage, for a start network read under other sensors.
         cfg = _config()
         run = EvolutionRun(cfg, tmp_path, robot=robot, progress=False)
-        start = _network(4, "arm" if changes["reflex_sensors"] != "arm" else "paper_proximity")
+        start = _network(4, changes.get("sensors", "paper_proximity"))  # type: ignore[arg-type]
         with pytest.raises(InvalidArgument, match=message):
             Reflex(cfg, run.runner, start, run.fitness, tmp_path)
 

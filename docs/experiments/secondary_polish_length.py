@@ -5,7 +5,8 @@ Usage: ``python docs/experiments/secondary_polish_length.py REPRO_DIR SEED N OUT
 where ``REPRO_DIR`` is an ``oscar-kit reproduce`` output folder (its
 ``default/MODE/secondary_seedSEED`` run is copied to ``OUT_DIR/seedSEED`` first) and ``MODE``
 is ``hand`` (the default) or ``full_arm``. A run without a polish (the full-arm secondary
-before the recipe polished it) goes on from its finished SANE stage into one. About 6 min for
+before the recipe polished it) goes on from its finished SANE stage into one, and a run
+polished for fewer than N generations goes on from its polish checkpoint. About 6 min for
 N = 1,200 on one core in hand mode (``docs/recipes.md``).
 """
 
@@ -29,9 +30,14 @@ def main(repro: Path, seed: int, generations: int, out_dir: Path, mode: str = "h
     dst = out_dir / f"seed{seed}"
     if not dst.exists():
         shutil.copytree(src, dst)
-        for name in ("polish_checkpoint.pkl", "polish_history.csv", "best.npz", "validation.json"):
+        done = json.loads((dst / "config.json").read_text()).get("polish_generations", 0)
+        # A finished polish goes on into a longer one from its checkpoint (the same search as
+        # the longer polish from the start, bit for bit); a shorter one starts again.
+        stale = ["best.npz", "validation.json", "final_report.json"]
+        if not 0 < done <= generations:
+            stale += ["polish_checkpoint.pkl", "polish_history.csv"]
+        for name in stale:
             (dst / name).unlink(missing_ok=True)
-        (dst / "final_report.json").unlink(missing_ok=True)
     settings = json.loads((dst / "config.json").read_text())
     settings.update(polish_generations=generations, final_protocol=False)
     EvolutionRun(config_from_dict(settings), dst, progress=False).run(resume=True)

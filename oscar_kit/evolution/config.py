@@ -111,25 +111,32 @@ def _check_integer(name: str, value: object, minimum: int) -> None:
 
 def check_reflex_layout(layout: SensorLayout, network: SensorLayout) -> SensorLayout:
     """``layout`` if a network reading ``network`` can be taught a reflex under it: the same
-    sensor count, reading and offset cap (and joint inputs, or none), any range. A longer or shorter
+    reading and offset cap (and joint inputs, or none), at least the network's sensors, any
+    range. The network's sensors are read as the first of the layout's (e.g. ``paper_camera``'s
+    six hand sensors, the first six of ``arm_camera``), and the layout's further sensors start
+    with weight 0, so a network can grow into a layout that sees more. A longer or shorter
     range keeps free space as it was: under ``"distance"`` the reflex first scales the
     network's sensor weights by the ratio of the ranges, so that clear sensors feed every
     hidden unit what they fed it before; under ``"proximity"`` a clear sensor reads 0 at any
     range.
 
     Raises:
-        InvalidArgument: They differ in any of these (the message names both).
+        InvalidArgument: They differ in any of these, or the layout has fewer sensors (the
+            message names both).
     """
 
     def shape(x: SensorLayout) -> str:
         joints = ", joint angles" if x.joint_inputs else ""
         return f"{x.n_sensors} sensors, {x.reading!r}{joints}, offset cap {x.offset_cap!r}"
 
-    mine = (layout.n_sensors, layout.reading, layout.joint_inputs, layout.offset_cap)
-    if mine != (network.n_sensors, network.reading, network.joint_inputs, network.offset_cap):
+    mine = (layout.reading, layout.joint_inputs, layout.offset_cap)
+    if (
+        mine != (network.reading, network.joint_inputs, network.offset_cap)
+        or layout.n_sensors < network.n_sensors
+    ):
         raise InvalidArgument(
-            f"reflex_sensors {layout.name!r} ({shape(layout)}) must have the network's sensor "
-            f"count, reading, joint inputs and offset cap ({network.name!r}: "
+            f"reflex_sensors {layout.name!r} ({shape(layout)}) must have the network's "
+            f"reading, joint inputs and offset cap and at least its sensors ({network.name!r}: "
             f"{shape(network)}); set reflex_sensors to such a layout, or reflex_generations=0"
         )
     return layout
@@ -233,9 +240,10 @@ class EvolutionConfig:
             paper*; 0: no reflex). It takes ``polish_trials`` trials and ``polish_popsize``
             candidates per generation, and the polish's selection trials.
         reflex_sensors: The sensor layout the reflex reads, and the network after it (a name
-            in :data:`~oscar_kit.world.layout.LAYOUTS` with the run's sensor count and reading,
-            e.g. ``"paper_camera"``, the hand frame, or ``"camera_20cm"``, which sees 20 cm);
-            ``None``: the run's own.
+            in :data:`~oscar_kit.world.layout.LAYOUTS` with the run's reading and at least its
+            sensors, e.g. ``"paper_camera"``, the hand frame, ``"camera_20cm"``, which sees
+            20 cm, or ``"arm_camera"``, which adds the forearm's rings at weight 0); ``None``:
+            the run's own.
         reflex_blocked: The share of the reflex's trials drawn with the box in the way (see
             ``reflex_blocked_rule``).
         reflex_blocked_rule: What "in the way" means: ``"hand_path"`` (the box lies in the

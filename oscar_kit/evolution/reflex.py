@@ -14,11 +14,14 @@ left alone:
 * the network is first rewritten with one gene per unit (every sensor-to-hidden weight
   exists; :meth:`~oscar_kit.network.ControllerNetwork.from_matrices`), its connections and
   output weights as they were;
-* ``reflex_sensors`` may turn the sensors to another layout of the same count and reading,
-  e.g. ``"paper_camera"``: the hand frame, whose sensors turn with the hand, or
-  ``"camera_20cm"``, which also sees twice as far. The network then records that layout and
-  is replayed under it. Under ``"distance"`` another range first scales the sensor weights by
-  the ratio of the ranges (a clear sensor reads the range), so free space is unchanged;
+* ``reflex_sensors`` may turn the sensors to another layout of the same reading, e.g.
+  ``"paper_camera"``: the hand frame, whose sensors turn with the hand, or ``"camera_20cm"``,
+  which also sees twice as far. It may also have more sensors than the network: the
+  network's are read as its first ones, and the rest start at weight 0 (``"arm_camera"``
+  grows a ``paper_camera`` network's six hand sensors by the forearm's eight). The network
+  then records that layout and is replayed under it. Under ``"distance"`` another range first
+  scales the sensor weights by the ratio of the ranges (a clear sensor reads the range), so
+  free space is unchanged;
 * each CMA-ES generation scores its candidates on ``polish_trials`` common training trials,
   drawn afresh, a share ``reflex_blocked`` of them with the box in the way: in the straight
   path of the hand (:func:`~oscar_kit.evolution.trials.box_in_the_way`), or, with
@@ -77,6 +80,22 @@ def reflex_layout(config: EvolutionConfig, start: ControllerNetwork) -> SensorLa
     return check_reflex_layout(config.reflex_layout, start.layout)
 
 
+def grown_inputs(w_in: FloatArray, network: SensorLayout, layout: SensorLayout) -> FloatArray:
+    """The input weights ``w_in`` (hidden x inputs) of a network reading ``network``, for
+    ``layout``: the offsets' and joint angles' columns as they are, the network's sensors as
+    the first of the layout's, and the layout's further sensors at weight 0 (a network grown
+    into a layout that sees more). Under ``"distance"`` the sensor weights are scaled by the
+    ratio of the ranges, so clear sensors feed every hidden unit what they fed it before."""
+    old, new = network.sensor_columns, layout.sensor_columns
+    out = np.zeros((w_in.shape[0], layout.n_inputs))
+    out[:, : old.start] = w_in[:, : old.start]  # the offsets
+    out[:, new.start : new.start + network.n_sensors] = w_in[:, old]
+    out[:, new.stop :] = w_in[:, old.stop :]  # the joint angles, if any
+    if layout.reading == "distance" and layout.range_cm != network.range_cm:
+        out[:, new] *= network.range_cm / layout.range_cm
+    return out
+
+
 class Reflex(Polish):
     """The reflex search of one primary network (see the module docstring).
 
@@ -114,11 +133,9 @@ class Reflex(Polish):
                 runner.backend,
                 config.scenes,
             )
-        w_in, w_out = start.w_in / start.input_scale, start.w_out / start.output_scale
+        w_in = grown_inputs(start.w_in / start.input_scale, start.layout, layout)
+        w_out = start.w_out / start.output_scale
         cols = layout.sensor_columns
-        if layout.reading == "distance" and layout.range_cm != start.layout.range_cm:
-            w_in = w_in.copy()  # a clear sensor reads the new range: the same sums as before
-            w_in[:, cols] *= start.layout.range_cm / layout.range_cm
         meta = {**start.metadata, "sensors": layout.to_dict()}
         dense = ControllerNetwork.from_matrices(w_in, w_out, start.stage, meta)
         dense = ControllerNetwork(
@@ -213,4 +230,4 @@ class Reflex(Polish):
         return fit - self.config.reflex_penalty * collided.mean(axis=1)
 
 
-__all__ = ["CHECKPOINT", "Reflex", "reflex_layout"]
+__all__ = ["CHECKPOINT", "Reflex", "grown_inputs", "reflex_layout"]

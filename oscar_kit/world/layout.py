@@ -339,6 +339,18 @@ ARM_LAYOUT = SensorLayout(
     ),
 )
 
+#: The arm layout with the hand's six sensors along the hand (camera) frame's axes, as in
+#: ``paper_camera`` (the rings are in their link's frame in both): the layout a full-arm
+#: reflex can grow a ``paper_camera`` network into (``docs/sensor_layouts.md``).
+ARM_CAMERA_LAYOUT = SensorLayout(
+    "arm_camera",
+    (
+        SensorSite("hand", "hand", 0.0, WORLD_SIX, "body"),
+        SensorSite("forearm", "link3", 0.0, ACROSS_FOUR, "body"),
+        SensorSite("wrist", "link3", 0.9, ACROSS_FOUR, "body"),
+    ),
+)
+
 #: The paper's six hand sensors with twice the range (20 cm): an experiment on how far the
 #: hand must see to avoid what it hits (*beyond the paper*, which fixes 10 cm; ``recipes.md``).
 PAPER_20CM_LAYOUT = SensorLayout("paper_20cm", (SensorSite("hand", "hand"),), range_m=0.20)
@@ -388,6 +400,7 @@ CAMERA_DIRECTION_LAYOUT = PAPER_CAMERA_LAYOUT.replace(
 LAYOUTS: dict[str, SensorLayout] = {
     "paper": PAPER_LAYOUT,
     "arm": ARM_LAYOUT,
+    "arm_camera": ARM_CAMERA_LAYOUT,
     "paper_20cm": PAPER_20CM_LAYOUT,
     "paper_camera": PAPER_CAMERA_LAYOUT,
     "paper_proximity": PAPER_PROXIMITY_LAYOUT,
@@ -547,6 +560,7 @@ def add_noise(
 
 __all__ = [
     "ACROSS_FOUR",
+    "ARM_CAMERA_LAYOUT",
     "ARM_LAYOUT",
     "LAYOUTS",
     "N_JOINT_INPUTS",

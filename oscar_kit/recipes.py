@@ -300,15 +300,17 @@ RECIPES: dict[str, Recipe] = {
                 (
                     Knob(
                         "polish_generations",
-                        300,
+                        600,
                         "beyond the paper",
-                        "300 CMA-ES generations of the secondary in full-arm mode (1,200 in "
+                        "600 CMA-ES generations of the secondary in full-arm mode (1,200 in "
                         "hand mode; a full-arm generation costs about 5x a hand-mode one, and "
                         "a secondary's trials run the primary first): over the 3 runs of the "
-                        "full-arm reproduction, paired, the mean final distance where the "
-                        "primary ended within 10 cm fell from 1.85 to 1.23 cm on the "
-                        "validation protocol and the trials within 1 cm rose from 28.6% to "
-                        "53.4%, every run gaining; about 12 min a run (docs/sensor_layouts.md).",
+                        "full-arm reproduction, paired, 300 generations brought the mean final "
+                        "distance where the primary ended within 10 cm from 1.85 to 1.23 cm on "
+                        "the validation protocol (within 1 cm: 28.6% -> 53.4%), and 600 "
+                        "instead of 300 (behind the 600-generation reflex's primaries) from "
+                        "1.07 to 1.00 cm (58.2% -> 61.0%), every run gaining at both steps; "
+                        "about 24 min a run (docs/sensor_layouts.md).",
                     ),
                 ),
             ),
@@ -326,14 +328,16 @@ RECIPES: dict[str, Recipe] = {
                     ),
                     Knob(
                         "reflex_generations",
-                        300,
+                        600,
                         "beyond the paper",
-                        "300 reflex generations after the polish in full-arm mode, the sensors "
-                        "turned to the hand frame as in hand mode (both stages then read them "
-                        "there): over the same 5 runs, collisions on the validation protocol "
-                        "22.8% -> 19.9% and reaching 67.1% -> 68.7%, every run gaining in "
-                        "both; on test, collisions 21.6% -> 18.5% (DLS: 22.0%) "
-                        "(docs/sensor_layouts.md).",
+                        "600 reflex generations after the polish in full-arm mode (1,000 in "
+                        "hand mode), the sensors turned to the hand frame as in hand mode "
+                        "(both stages then read them there): over the same 5 runs, 300 "
+                        "generations took collisions on the validation protocol from 22.8% to "
+                        "19.9% and reaching from 67.1% to 68.7%, every run gaining in both; "
+                        "600 instead of 300 took them to 17.8% and 69.7%, no run losing (test: "
+                        "21.6% -> 18.5% -> 17.2% collisions; DLS: 22.0%); about 6 min more a "
+                        "run (docs/sensor_layouts.md).",
                     ),
                 ),
             ),

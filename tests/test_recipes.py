@@ -33,14 +33,14 @@ def test_default_recipe_and_overrides() -> None:
     secondary = recipe_config("default", stage="secondary", primary_path="p.npz")
     assert secondary.generations == 200 and default.generations == 600
     # The polish: 600 generations in hand mode, 300 in full-arm mode (5x the cost per
-    # generation); the secondary's 1,200 in hand mode, 300 in full-arm mode; none in the
+    # generation); the secondary's 1,200 in hand mode, 600 in full-arm mode; none in the
     # paper's recipe.
     assert recipe_config("default").polish_generations == 600
     assert default.polish_generations == 300
     full_arm_secondary = recipe_config(
         "default", stage="secondary", mode="full_arm", primary_path="p.npz"
     )
-    assert full_arm_secondary.polish_generations == 300
+    assert full_arm_secondary.polish_generations == 600
     assert secondary.polish_generations == 1200
     assert full_arm_secondary.reflex_generations == 0
     assert full_arm_secondary.generations == 200
@@ -54,7 +54,7 @@ def test_default_recipe_and_overrides() -> None:
         "paper_camera"
     )
     # Full-arm mode likewise, with a shorter reflex; both stages then read the turned sensors.
-    assert default.reflex_generations == 300 and default.sensors == "paper"
+    assert default.reflex_generations == 600 and default.sensors == "paper"
     assert default.reflex_sensors == "paper_camera"
     assert full_arm_secondary.sensors == "paper_camera"
     arm = recipe_config("default", sensors="arm")

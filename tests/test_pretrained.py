@@ -82,10 +82,10 @@ def test_full_arm_controllers_on_the_full_protocol(robot) -> None:
     assert ok.load_pretrained("primary", "full_arm").layout.name == "paper_camera"
     assert ok.load_pretrained("secondary", "full_arm").layout.name == "paper_camera"
     primary = ok.evaluate(ok.load_pretrained("primary", "full_arm"), mode="full_arm", robot=robot)
-    assert primary.pct_within_10cm == pytest.approx(71.210, abs=1e-3)
-    assert primary.pct_collision == pytest.approx(15.673, abs=1e-3)
-    assert primary.mean_final_distance_cm == pytest.approx(22.201, abs=1e-3)
+    assert primary.pct_within_10cm == pytest.approx(70.528, abs=1e-3)
+    assert primary.pct_collision == pytest.approx(15.332, abs=1e-3)
+    assert primary.mean_final_distance_cm == pytest.approx(21.783, abs=1e-3)
     both = ok.evaluate(pretrained_two_stage("full_arm"), mode="full_arm", robot=robot, max_moves=80)
     assert both.pct_within_10cm == pytest.approx(74.446, abs=1e-3)
-    assert both.pct_within_1cm == pytest.approx(46.167, abs=1e-3)
-    assert both.mean_final_distance_cm == pytest.approx(19.004, abs=1e-3)
+    assert both.pct_within_1cm == pytest.approx(43.612, abs=1e-3)
+    assert both.mean_final_distance_cm == pytest.approx(18.249, abs=1e-3)

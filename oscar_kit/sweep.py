@@ -144,7 +144,13 @@ class RunSpec:
 
 
 def _execute(spec: RunSpec) -> dict[str, Any]:
-    """Run (or resume, or read) one run; returns its row and history. Top-level: picklable."""
+    """Run (or resume, or read) one run; returns its row and history. Top-level: picklable.
+
+    In a sweep worker that has been interrupted, it refuses to start: a pool hands a freed
+    worker the run queued behind the one the interrupt stopped, which a cancel cannot take
+    back."""
+    if _WORKER_INTERRUPTED:
+        raise KeyboardInterrupt(f"the sweep was interrupted before run {spec.out_dir} started")
     return _run_or_read(spec)
 
 
@@ -466,27 +472,39 @@ def _execute_all(
                 for future in as_completed(futures):
                     yield futures[future], future.result()
             except BaseException:
-                for future in futures:
-                    future.cancel()
                 # Leaving the pool waits for the runs under way: interrupt them, so that each
                 # writes its checkpoint at once instead of running to its end (a SIGTERM
-                # reaches this process only; a Ctrl-C reaches the workers too).
-                _interrupt_workers(pool)
+                # reaches this process only; a Ctrl-C reaches the workers too). The runs not
+                # yet started are dropped; an interrupted worker starts none of them.
+                workers_now = list(getattr(pool, "_processes", None) or {})
+                pool.shutdown(wait=False, cancel_futures=True)
+                _interrupt_workers(workers_now)
                 raise
+
+
+#: Set in a sweep worker by its first interrupt: it then starts no further run.
+_WORKER_INTERRUPTED = False
+
+
+def _on_worker_interrupt(signum: int, frame: Any) -> None:
+    global _WORKER_INTERRUPTED
+    _WORKER_INTERRUPTED = True
+    raise KeyboardInterrupt
 
 
 def _init_run_worker(parent_pid: int) -> None:
     """A sweep worker: it ends with its parent, and an interrupt (SIGINT) stops its run with a
-    checkpoint even where SIGINT was ignored when the sweep started (a shell's background job)."""
+    checkpoint even where SIGINT was ignored when the sweep started (a shell's background job),
+    and keeps it from starting another (:func:`_execute`)."""
     from oscar_kit.rollout.parallel import die_with_parent
 
     die_with_parent(parent_pid)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGINT, _on_worker_interrupt)
 
 
-def _interrupt_workers(pool: Any) -> None:
-    """Send SIGINT to every worker process of a ``ProcessPoolExecutor``."""
-    for pid in list(getattr(pool, "_processes", None) or {}):
+def _interrupt_workers(pids: list[int]) -> None:
+    """Send SIGINT to the worker processes ``pids`` (of a ``ProcessPoolExecutor``)."""
+    for pid in pids:
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGINT)
 

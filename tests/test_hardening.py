@@ -197,13 +197,14 @@ def test_workers_die_with_their_parent(tmp_path, sig) -> None:
 
 
 def test_a_terminated_sweep_stops_its_runs_with_checkpoints(tmp_path) -> None:
-    # SIGTERM reaches the sweep's own process only. Its two runs (of 100,000 generations) must
-    # stop with their checkpoints instead of the sweep waiting for them to end.
+    # SIGTERM reaches the sweep's own process only. Its two runs under way (of 100,000
+    # generations) must stop with their checkpoints instead of the sweep waiting for them to
+    # end, and the two queued behind them must not start on the freed workers.
     out = tmp_path / "sweep"
     settings = (
         "params.n_neurons=40,params.n_blueprints=10,generations=100000,checkpoint_every=100000"
     )
-    grid = ["--set", settings, "--variant", "a", "--seeds", "0-1", "--workers", "2"]
+    grid = ["--set", settings, "--variant", "a", "--seeds", "0-3", "--workers", "2"]
     proc = subprocess.Popen(
         [sys.executable, "-m", "oscar_kit.cli", "sweep", *grid, "--json", "--out", str(out)],
         env=_tiny_grid_env(tmp_path),
@@ -235,6 +236,8 @@ def test_a_terminated_sweep_stops_its_runs_with_checkpoints(tmp_path) -> None:
     for run in runs:
         meta = json.loads(str(read_npz(run / CHECKPOINT, "c")["meta"]))
         assert 1 <= len(meta["history"]) < 100000
+    queued = [out / "a" / f"seed{s}" for s in (2, 3)]
+    assert not [q for q in queued if (q / "config.json").exists()], "a queued run started"
 
 
 def test_ctrl_c_checkpoints_and_resume_repeats_the_uninterrupted_run(tmp_path) -> None:

@@ -202,3 +202,33 @@ def test_far_polish_trials_are_natural_draws_then_long_turns(robot, tmp_path):
 def test_far_polish_trials_are_for_the_primary_only(tmp_path):
     with pytest.raises(InvalidArgument, match="polish_far .* must be 0 for the secondary"):
         _config(stage="secondary", primary_path=str(tmp_path / "p.npz"), polish_far=0.3)
+
+
+def test_the_polish_penalty_costs_each_candidate_its_collided_share(robot, tmp_path):
+    """``polish_penalty`` lowers a candidate's fitness by the penalty times its share of
+    collided trials, on the same trials as without it; the reflex keeps its own penalty."""
+    from oscar_kit.evolution.reflex import Reflex
+
+    run = EvolutionRun(_config(), tmp_path / "run", robot=robot, progress=False)
+    result = run.run()
+    start = ControllerNetwork.load(tmp_path / "run" / "sane_best.npz")
+    plain = Polish(_config(), run.runner, start, run.fitness, tmp_path / "a")
+    cfg = _config(polish_penalty=2.5)
+    penalised = Polish(cfg, run.runner, start, run.fitness, tmp_path / "b")
+    rng = np.random.default_rng(0)
+    points = plain.start_point() + 3.0 * rng.normal(size=(6, plain.start_point().size))
+    trials = plain.trials(1)
+    w_in, w_out = plain._matrices(points)
+    n = len(trials)
+    rows, tiled = np.repeat(np.arange(6), n), np.tile(np.arange(n), 6)
+    batch = type(trials)(trials.placement[tiled], trials.start_q[tiled], trials.target[tiled])
+    out = run.runner.run_matrices(w_in[rows], w_out[rows], batch, "primary")
+    collided = (out.outcome == OUTCOMES.index("collision")).reshape(6, n).mean(axis=1)
+    assert collided.any(), "no candidate collided: the test would not see the penalty"
+    np.testing.assert_allclose(
+        penalised._evaluate(points, 1), plain._evaluate(points, 1) - 2.5 * collided, atol=1e-12
+    )
+    reflex_cfg = _config(polish_penalty=2.5, reflex_generations=4)
+    assert Reflex(reflex_cfg, run.runner, result.best, run.fitness, tmp_path / "c").penalty == 0
+    with pytest.raises(InvalidArgument, match="polish_penalty must be a finite number >= 0"):
+        _config(polish_penalty=-1.0)

@@ -1,17 +1,17 @@
-"""The whole-arm table: DLS, the planner and evolved networks of two sensor layouts, in full-arm
-mode, on the paper placements and on the held-out scenes of the generated benchmark, with and
-without sensor noise.
+"""The whole-arm table: DLS, the planner and evolved networks, in full-arm mode, on the paper
+placements and on the held-out scenes of the generated benchmark, with and without sensor
+noise.
 
-The networks are the best of each run of a sweep folder (``oscar-kit sweep ... --out DIR``,
-one variant per layout: ``DIR/<variant>/seed<k>/best.npz``). Each network is evaluated under
-the rules and layout it records; "noisy" adds Gaussian noise of 1 cm and a 5% dropout to its
-layout (seeded). DLS and the planner read no sensors, so noise does not change them; they are
-evaluated once per scene set.
+Each group of networks is a folder of runs (``oscar-kit sweep ... --out DIR`` makes one per
+variant: ``DIR/<variant>/seed<k>/best.npz``). Each network is evaluated under the rules and
+layout it records; "noisy" adds Gaussian noise of 1 cm and a 5% dropout to its layout
+(seeded). DLS and the planner read no sensors, so noise does not change them; they are
+evaluated once per scene set (``--no-baselines`` leaves them out).
 
-Run: ``python docs/experiments/whole_arm_table.py DIR paper_variant arm_variant`` (about 10
-minutes on one core). Prints one JSON object: per controller and scene set, the mean and
-standard deviation over the networks of % within 10 cm, % collisions and the mean final
-distance.
+Run: ``python docs/experiments/whole_arm_table.py --networks "LABEL=FOLDER" [--networks ...]
+[--no-baselines]`` (about 10 minutes on one core for the baselines and two groups of five).
+Prints one JSON object: per controller and scene set, the mean and standard deviation over
+the networks of % within 10 cm, % collisions and the mean final distance.
 """
 
 from __future__ import annotations
@@ -41,27 +41,34 @@ def _summary(reports: list[dict[str, float]]) -> dict[str, object]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("sweep")
-    parser.add_argument("paper_variant")
-    parser.add_argument("arm_variant")
+    parser.add_argument(
+        "--networks",
+        action="append",
+        default=[],
+        metavar="LABEL=FOLDER",
+        help="a row: the best.npz of every FOLDER/seed*/ (repeatable)",
+    )
+    parser.add_argument("--no-baselines", action="store_true", help="leave out DLS, planner")
     args = parser.parse_args()
+    groups: dict[str, list[ok.ControllerNetwork]] = {}
+    for item in args.networks:
+        label, sep, folder = item.partition("=")
+        paths = sorted(Path(folder).glob("seed*/best.npz"))
+        if not sep or not paths:
+            parser.error(f"--networks {item!r}: want LABEL=FOLDER, a folder of seed*/best.npz")
+        groups[label] = [ok.ControllerNetwork.load(p) for p in paths]
     robot = ok.Oscar6()
     scene_sets = {"paper placements": None, "mixed-v1 test scenes": load_benchmark("mixed-v1").test}
-    planner = PlannerController(robot, seed=0)
+    baselines: dict[str, ok.Controller] = {}
+    if not args.no_baselines:
+        baselines = {"DLS": DLSController(robot), "planner": PlannerController(robot, seed=0)}
     table: dict[str, dict[str, object]] = {}
     for where, scenes in scene_sets.items():
         row: dict[str, object] = {}
-        for name, controller in (("DLS", DLSController(robot)), ("planner", planner)):
+        for name, controller in baselines.items():
             report = ok.evaluate(controller, mode="full_arm", robot=robot, scenes=scenes)
             row[name] = _summary([report.to_dict()])
-        for label, variant in (
-            ("SANE, paper layout", args.paper_variant),
-            ("SANE, arm layout", args.arm_variant),
-        ):
-            nets = [
-                ok.ControllerNetwork.load(p)
-                for p in sorted(Path(args.sweep, variant).glob("seed*/best.npz"))
-            ]
+        for label, nets in groups.items():
             for noisy in (False, True):
                 reports = []
                 for net in nets:

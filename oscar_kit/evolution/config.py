@@ -50,6 +50,7 @@ POLISH_KNOBS = (
     "polish_select_every",
     "polish_far",
     "polish_far_moves",
+    "polish_penalty",
 )
 #: The reflex stage's own settings (:mod:`oscar_kit.evolution.reflex`; it is sized by the
 #: polish's trial, population and selection settings).
@@ -85,6 +86,7 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "polish_select_every": 10,
     "polish_far": 0.0,
     "polish_far_moves": 25,
+    "polish_penalty": 0.0,
     "reflex_generations": 0,
     "reflex_sensors": None,
     "reflex_blocked": 0.5,
@@ -234,6 +236,10 @@ class EvolutionConfig:
         polish_far_moves: What "far" means for ``polish_far``: the fewest full-step moves from
             the start to the nearest IK solution of the target
             (:meth:`~oscar_kit.ik.ElbowArmIK.full_pace_moves`).
+        polish_penalty: Subtracted from a polish candidate's fitness per collision (its share
+            of collided trials times this), on top of the run's own fitness rule, which SANE
+            shares (*beyond the paper*; 0: the run's fitness alone). The reflex keeps its own
+            ``reflex_penalty``.
         reflex_generations: After SANE (and the polish, if any), teach the primary to avoid
             for this many CMA-ES generations on its sensor-to-hidden weights alone, with its
             behaviour in free space held fixed (:mod:`oscar_kit.evolution.reflex`; *beyond the
@@ -288,6 +294,7 @@ class EvolutionConfig:
     polish_select_every: int = 10
     polish_far: float = 0.0
     polish_far_moves: int = 25
+    polish_penalty: float = 0.0
     reflex_generations: int = 0
     reflex_sensors: str | None = None
     reflex_blocked: float = 0.5
@@ -311,9 +318,8 @@ class EvolutionConfig:
         _check_integer("polish_popsize", self.polish_popsize, 2)
         for name in ("polish_sigma", "reflex_sigma"):
             object.__setattr__(self, name, _check_number(name, getattr(self, name), "> 0"))
-        object.__setattr__(
-            self, "reflex_penalty", _check_number("reflex_penalty", self.reflex_penalty, ">= 0")
-        )
+        for name in ("reflex_penalty", "polish_penalty"):
+            object.__setattr__(self, name, _check_number(name, getattr(self, name), ">= 0"))
         for name in ("reflex_blocked", "polish_far"):
             share = _check_number(name, getattr(self, name), ">= 0")
             if share > 1.0:

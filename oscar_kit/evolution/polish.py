@@ -220,7 +220,17 @@ class Polish:
         tiled = np.tile(np.arange(n), p)
         batch = TrialSet(trials.placement[tiled], trials.start_q[tiled], trials.target[tiled])
         out = self.runner.run_matrices(w_in[rows], w_out[rows], batch, self.start.stage)
-        return self.fitness(out, n)
+        fit = self.fitness(out, n)
+        if self.penalty:
+            collided = (out.outcome == _COLLISION).reshape(-1, n)
+            fit = fit - self.penalty * collided.mean(axis=1)
+        return fit
+
+    @property
+    def penalty(self) -> float:
+        """Subtracted from a candidate's fitness per collision, on top of ``fitness``
+        (``polish_penalty``)."""
+        return self.config.polish_penalty
 
     # ------------------------------------------------------------------ state
     def _save(self, state: dict[str, Any]) -> None:

@@ -164,6 +164,10 @@ class Reflex(Polish):
     def sigma(self) -> float:
         return self.config.reflex_sigma
 
+    @property
+    def penalty(self) -> float:
+        return 0.0  # the reflex's own reflex_penalty is in its fitness (_penalised)
+
     def start_point(self) -> FloatArray:
         """The start network's sensor-to-hidden weights (16 x sensors), flat."""
         return self._w_in[:, self._cols].ravel().copy()

@@ -228,7 +228,8 @@ def test_the_polish_penalty_costs_each_candidate_its_collided_share(robot, tmp_p
     np.testing.assert_allclose(
         penalised._evaluate(points, 1), plain._evaluate(points, 1) - 2.5 * collided, atol=1e-12
     )
-    reflex_cfg = _config(polish_penalty=2.5, reflex_generations=4)
-    assert Reflex(reflex_cfg, run.runner, result.best, run.fitness, tmp_path / "c").penalty == 0
+    reflex_cfg = _config(polish_penalty=2.5, reflex_generations=4, reflex_penalty=0.75)
+    reflex = Reflex(reflex_cfg, run.runner, result.best, run.fitness, tmp_path / "c")
+    assert reflex.penalty == 0.75
     with pytest.raises(InvalidArgument, match="polish_penalty must be a finite number >= 0"):
         _config(polish_penalty=-1.0)

@@ -149,8 +149,7 @@ class Reflex(Polish):
         self._clear = (
             None if layout.reading == "proximity" else np.full(n_sensors, 1.0 / np.sqrt(n_sensors))
         )
-        self._fitness = fitness
-        super().__init__(config, runner, dense, self._penalised, out_dir)
+        super().__init__(config, runner, dense, fitness, out_dir)
 
     @staticmethod
     def generations_of(config: EvolutionConfig) -> int:
@@ -166,7 +165,9 @@ class Reflex(Polish):
 
     @property
     def penalty(self) -> float:
-        return 0.0  # the reflex's own reflex_penalty is in its fitness (_penalised)
+        """Subtracted from a candidate's fitness per collision (``reflex_penalty``; the
+        polish's ``polish_penalty`` does not apply here)."""
+        return self.config.reflex_penalty
 
     def start_point(self) -> FloatArray:
         """The start network's sensor-to-hidden weights (16 x sensors), flat."""
@@ -227,11 +228,6 @@ class Reflex(Polish):
         w_in, w_out = self._matrices(self.start_point()[None])
         ends = self.runner.run_matrices(w_in[0], w_out[0], pool, "primary")
         return np.asarray(ends.outcome == _COLLISION)
-
-    def _penalised(self, outcomes: Outcomes, per_network: int) -> FloatArray:
-        fit = self._fitness(outcomes, per_network)
-        collided = (outcomes.outcome == _COLLISION).reshape(-1, per_network)
-        return fit - self.config.reflex_penalty * collided.mean(axis=1)
 
 
 __all__ = ["CHECKPOINT", "Reflex", "grown_inputs", "reflex_layout"]

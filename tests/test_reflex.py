@@ -263,6 +263,37 @@ def test_final_protocol_replays_the_turned_sensors(robot, tmp_path):
     assert result.final_report.pct_collision == pytest.approx(report.pct_collision)
 
 
+def test_a_reflex_trained_under_noise_reads_it_and_records_the_clean_layout(robot, tmp_path):
+    """``reflex_noise_cm`` and ``reflex_dropout`` give the reflex's trials (training and
+    selection) noisy readings, seeded by the run; the network it keeps records the layout
+    without them, so it is replayed noise-free unless noise is asked for."""
+    clean = _config(reflex_generations=2, polish_select_every=2)
+    noisy = _config(
+        reflex_generations=2, polish_select_every=2, reflex_noise_cm=2.0, reflex_dropout=0.2
+    )
+    run = EvolutionRun(clean, tmp_path / "run", robot=robot, progress=False)
+    start = _network(6)
+    quiet = Reflex(clean, run.runner, start, run.fitness, tmp_path / "a")
+    loud = Reflex(noisy, run.runner, start, run.fitness, tmp_path / "b")
+    read = loud.runner.rules.sensors
+    assert (read.noise_cm, read.dropout, read.seed) == (2.0, 0.2, clean.seed)
+    assert read.without_noise() == quiet.runner.rules.sensors == get_layout("paper_camera")
+    assert loud.start.layout == quiet.start.layout == get_layout("paper_camera")
+    # The same candidates on the same trials score otherwise under the noise.
+    points = loud.start_point() + np.random.default_rng(0).normal(size=(4, 16 * 6))
+    np.testing.assert_array_equal(quiet.trials(1).start_q, loud.trials(1).start_q)
+    assert not np.array_equal(quiet._evaluate(points, 1), loud._evaluate(points, 1))
+    noisy_best = EvolutionRun(noisy, tmp_path / "noisy", robot=robot, progress=False).run().best
+    assert noisy_best.rules.sensors == get_layout("paper_camera")
+    assert noisy_best.metadata["reflex"]["reflex_noise_cm"] == 2.0
+    for changes, message in (
+        ({"reflex_noise_cm": -1.0}, "reflex_noise_cm must be a finite number >= 0"),
+        ({"reflex_dropout": 1.0}, r"reflex_dropout must be a probability in \[0, 1\)"),
+    ):
+        with pytest.raises(InvalidArgument, match=message):
+            _config(**changes)
+
+
 @pytest.mark.parametrize(
     ("changes", "message"),
     [

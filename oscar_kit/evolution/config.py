@@ -61,6 +61,8 @@ REFLEX_KNOBS = (
     "reflex_blocked_rule",
     "reflex_penalty",
     "reflex_sigma",
+    "reflex_noise_cm",
+    "reflex_dropout",
 )
 _LEGACY_DEFAULTS: dict[str, Any] = {
     "joint_limits": "end",
@@ -93,6 +95,8 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "reflex_blocked_rule": "hand_path",
     "reflex_penalty": 1.0,
     "reflex_sigma": 0.5,
+    "reflex_noise_cm": 0.0,
+    "reflex_dropout": 0.0,
 }
 
 
@@ -258,6 +262,12 @@ class EvolutionConfig:
             too, which the hand's path does not foresee). Both *beyond the paper*.
         reflex_penalty: Subtracted from a reflex trial's fitness when it ends in a collision.
         reflex_sigma: The reflex's initial CMA-ES step size, in weight units.
+        reflex_noise_cm: Gaussian noise on every reading of the reflex's own trials (training
+            and selection) [cm], seeded by the run's seed; the network still records the
+            layout without it (*beyond the paper*: training under the noise a robot's sensors
+            have, which the paper names as what simulation misses; 0: the run's own noise).
+        reflex_dropout: Probability that a reading of the reflex's trials is missed and reads
+            the range (as ``reflex_noise_cm``; 0: the run's own).
     """
 
     stage: str = "primary"
@@ -301,6 +311,8 @@ class EvolutionConfig:
     reflex_blocked_rule: BlockedRule = "hand_path"
     reflex_penalty: float = 1.0
     reflex_sigma: float = 0.5
+    reflex_noise_cm: float = 0.0
+    reflex_dropout: float = 0.0
 
     def __post_init__(self) -> None:
         if self.stage not in STAGES:
@@ -318,8 +330,14 @@ class EvolutionConfig:
         _check_integer("polish_popsize", self.polish_popsize, 2)
         for name in ("polish_sigma", "reflex_sigma"):
             object.__setattr__(self, name, _check_number(name, getattr(self, name), "> 0"))
-        for name in ("reflex_penalty", "polish_penalty"):
+        for name in ("reflex_penalty", "polish_penalty", "reflex_noise_cm"):
             object.__setattr__(self, name, _check_number(name, getattr(self, name), ">= 0"))
+        dropout = _check_number("reflex_dropout", self.reflex_dropout, ">= 0")
+        if dropout >= 1.0:
+            raise InvalidArgument(
+                f"reflex_dropout must be a probability in [0, 1), got {dropout!r}"
+            )
+        object.__setattr__(self, "reflex_dropout", dropout)
         for name in ("reflex_blocked", "polish_far"):
             share = _check_number(name, getattr(self, name), ">= 0")
             if share > 1.0:

@@ -28,6 +28,9 @@ left alone:
   ``reflex_blocked_rule="start_collides"``, where the start network collides (in full-arm
   mode the links' collisions too); the fitness is the run's own less ``reflex_penalty`` per
   collision;
+* with ``reflex_noise_cm`` or ``reflex_dropout`` the reflex's trials (training and selection)
+  read noisy sensors (:meth:`~oscar_kit.world.layout.SensorLayout.replace`), so a network is
+  kept for avoiding under the noise; it records the layout without that noise;
 * every ``polish_select_every`` generations the search's mean is scored on the polish's
   selection trials (training targets, natural draws), and the best network is kept: most
   trials within 10 cm without a collision (the start network is a candidate too).
@@ -80,6 +83,17 @@ def reflex_layout(config: EvolutionConfig, start: ControllerNetwork) -> SensorLa
     return check_reflex_layout(config.reflex_layout, start.layout)
 
 
+def training_layout(config: EvolutionConfig, layout: SensorLayout) -> SensorLayout:
+    """What the reflex's own trials read: ``layout`` with the reflex's training noise
+    (``reflex_noise_cm``, ``reflex_dropout``, seeded by the run's seed) if it has any, in
+    place of the run's; else ``layout`` as it is."""
+    if not (config.reflex_noise_cm or config.reflex_dropout):
+        return layout
+    return layout.replace(
+        noise_cm=config.reflex_noise_cm, dropout=config.reflex_dropout, seed=config.seed
+    )
+
+
 def grown_inputs(w_in: FloatArray, network: SensorLayout, layout: SensorLayout) -> FloatArray:
     """The input weights ``w_in`` (hidden x inputs) of a network reading ``network``, for
     ``layout``: the offsets' and joint angles' columns as they are, the network's sensors as
@@ -125,10 +139,11 @@ class Reflex(Polish):
         if start.stage != "primary":
             raise InvalidArgument(f"the reflex teaches primary networks, not a {start.stage}")
         layout = reflex_layout(config, start)
-        if layout != runner.rules.sensors:
+        trained = training_layout(config, layout)
+        if trained != runner.rules.sensors:
             runner = TrialRunner(
                 runner.robot,
-                runner.rules.replace(sensors=layout),
+                runner.rules.replace(sensors=trained),
                 runner.primary,
                 runner.backend,
                 config.scenes,
@@ -230,4 +245,4 @@ class Reflex(Polish):
         return np.asarray(ends.outcome == _COLLISION)
 
 
-__all__ = ["CHECKPOINT", "Reflex", "grown_inputs", "reflex_layout"]
+__all__ = ["CHECKPOINT", "Reflex", "grown_inputs", "reflex_layout", "training_layout"]

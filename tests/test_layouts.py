@@ -213,6 +213,35 @@ def test_noise_is_seeded_per_trial_and_bounded(robot) -> None:
     assert np.all((first >= 0) & (first <= 10.0))
     quiet = Lockstep(world, ReachRules(), t.start_q, t.target, t.placement)
     assert not np.array_equal(first, quiet.inputs().sensors_cm)
+    # A trial reads its own noise wherever it runs: alone, or restarted in another's slot.
+    alone = Lockstep(world, rules, t.start_q[7:8], t.target[7:8], t.placement[7:8])
+    np.testing.assert_array_equal(alone.inputs().sensors_cm[0], first[7])
+    ls = Lockstep(world, rules, t.start_q.copy(), t.target.copy(), t.placement.copy())
+    ls.step(np.ones(10, dtype=bool), np.zeros((10, 3)))  # every trial stops
+    ls.restart([2], t.start_q[7:8], t.target[7:8], t.placement[7:8])
+    np.testing.assert_array_equal(ls.inputs_of([2]).sensors_cm[0], first[7])
+
+
+def test_trial_noise_is_each_trials_own_and_bounded() -> None:
+    """Each trial's noise comes from its own key, whatever the batch; noisy readings stay in
+    [0, range] and a missed one reads the range (closed forms of the clip and the dropout)."""
+    from oscar_kit.world.layout import TrialNoise
+
+    layout = PAPER_LAYOUT.replace(noise_cm=3.0, dropout=0.25, seed=1)
+    keys = [[1, 7, 8], [1, 9, 9], [1, 7, 8]]
+    both = TrialNoise.draw(layout, keys, 5)
+    one = TrialNoise.draw(layout, keys[1:2], 5)
+    np.testing.assert_array_equal(both.noise_cm[1], one.noise_cm[0])
+    np.testing.assert_array_equal(both.missed[0], both.missed[2])  # same key, same noise
+    assert not np.array_equal(both.noise_cm[0], both.noise_cm[1])
+    assert 0.1 < both.missed.mean() < 0.4
+    clean = np.array([[0.5, 5.0, 9.5, 10.0, 10.0, 2.0]] * 3)
+    rows, moves = np.array([0, 1, 2]), np.array([4, 0, 4])
+    read = both.apply(layout, clean, rows, moves)
+    noise, missed = both.noise_cm[rows, moves], both.missed[rows, moves]
+    want = np.where(missed, 10.0, np.minimum(np.maximum(clean + noise, 0.0), 10.0))
+    np.testing.assert_array_equal(read, want)
+    assert np.all((read >= 0.0) & (read <= 10.0))
 
 
 def test_evolving_with_the_arm_layout(robot, tmp_path) -> None:

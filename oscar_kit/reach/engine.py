@@ -56,7 +56,7 @@ from oscar_kit.world.compiled import (
     decide_inputs,
 )
 from oscar_kit.world.contacts import BodyPoses, check_scene_index, concat_poses
-from oscar_kit.world.layout import N_JOINT_INPUTS, PAPER_LAYOUT, add_noise, trial_noise_keys
+from oscar_kit.world.layout import N_JOINT_INPUTS, PAPER_LAYOUT, TrialNoise, trial_noise_keys
 from oscar_kit.world.model import World
 from oscar_kit.world.motion import ALLOWED, apply_moves
 
@@ -205,9 +205,8 @@ class Lockstep:
                 f"sensor layout {self.layout.name!r} reads {N_JOINT_INPUTS} joint angles, but "
                 f"the robot controls {len(self._ctrl)} joints: use a layout without joint_inputs"
             )
-        self._noise_keys = (
-            trial_noise_keys(self.layout, q0, target, sc) if self.layout.noisy else []
-        )
+        #: Each trial's sensor noise for all its observations, drawn now (None: noise-free).
+        self._noise = self._draw_noise(q0, target, sc)
         #: The compiled move where it applies, else ``None``: numpy. Hand mode: with the
         #: paper's noise-free six hand sensors in either reading, along world axes or the
         #: hand's frame (which it reads too, :meth:`HandKernel.reads`); full arm: with any
@@ -320,8 +319,8 @@ class Lockstep:
         kernel applies, :meth:`World.layout_reader <oscar_kit.world.model.World.layout_reader>`;
         else numpy; the paper's noise-free sensors with a compiled move are read by
         :meth:`_observe`), with its noise if any: the
-        noise of a trial's observation after ``m`` moves is drawn from the stream
-        ``(layout seed, trial key, m)``, so reading it twice gives the same values; then the
+        noise of a trial's observations is drawn from its own stream when it starts
+        (:meth:`_draw_noise`), so reading one twice gives the same values; then the
         layout's reading rule (:meth:`SensorLayout.encode
         <oscar_kit.world.layout.SensorLayout.encode>`)."""
         layout, scene = self.layout, self.scene[idx]
@@ -335,12 +334,18 @@ class Lockstep:
             clean = self.world.layout_sensors(layout).read_cm(
                 poses.rotation, poses.translation, poses.half_axis, scene
             )
-        if not layout.noisy:
+        if self._noise is None:
             return layout.encode(clean)
-        rngs = [
-            np.random.default_rng([*self._noise_keys[int(i)], int(self.moves[int(i)])]) for i in idx
-        ]
-        return layout.encode(add_noise(layout, clean, rngs))
+        return layout.encode(self._noise.apply(layout, clean, idx, self.moves[idx]))
+
+    def _draw_noise(self, q0: FloatArray, target: FloatArray, sc: IntArray) -> TrialNoise | None:
+        """The sensor noise of trials starting at ``q0`` (``None`` if the layout has none):
+        every observation a trial can read, after 0 to ``max_moves`` moves, from the trial's
+        own stream (:meth:`TrialNoise.draw <oscar_kit.world.layout.TrialNoise.draw>`)."""
+        if not self.layout.noisy:
+            return None
+        keys = trial_noise_keys(self.layout, q0, target, sc)
+        return TrialNoise.draw(self.layout, keys, self.rules.max_moves + 1)
 
     def step(self, stop: npt.ArrayLike, dq: npt.ArrayLike) -> None:
         """One move of every running trial: stop it, or step its controlled joints by ``dq``.
@@ -444,11 +449,9 @@ class Lockstep:
             raise InvalidArgument("restart: a slot's trial is still running")
         check_starts(self.world, self.rules, q0, sc, self.trial_ids[idx])
         self.start_q[idx], self.target[idx], self.scene[idx] = q0, t, sc
-        if self.layout.noisy:
-            for row, key in zip(
-                idx.tolist(), trial_noise_keys(self.layout, q0, t, sc), strict=True
-            ):
-                self._noise_keys[row] = key
+        fresh = self._draw_noise(q0, t, sc)
+        if self._noise is not None and fresh is not None:
+            self._noise.renew(idx, fresh)
         self.outcome[idx] = CODE_MAX_MOVES
         self.moves[idx] = 0
         self.final_q[idx] = q0

@@ -543,19 +543,50 @@ class LayoutSensors:
         return np.minimum(self.distances_m(origins, dirs, scene) * 100.0, self.range_cm)
 
 
-def add_noise(
-    layout: SensorLayout, readings_cm: FloatArray, rngs: Sequence[np.random.Generator]
-) -> FloatArray:
-    """Readings with the layout's noise and dropout, one generator per row (the row's trial)."""
-    if not layout.noisy:
-        return readings_cm
-    out = readings_cm.copy()
-    width = readings_cm.shape[1]
-    for i, rng in enumerate(rngs):
-        noise = rng.normal(0.0, layout.noise_cm, size=width) if layout.noise_cm else 0.0
-        missed = rng.random(width) < layout.dropout if layout.dropout else False
-        out[i] = np.where(missed, layout.range_cm, np.clip(out[i] + noise, 0.0, layout.range_cm))
-    return out
+@dataclass(frozen=True)
+class TrialNoise:
+    """The noise of a batch of trials' readings, drawn when they start: trial ``i``'s
+    observation after ``m`` moves gets ``noise_cm[i, m]`` and reads the range where
+    ``missed[i, m]`` (:meth:`apply`).
+
+    Attributes:
+        noise_cm: Gaussian noise of every reading [cm], (B, reads, S).
+        missed: Which readings are missed, (B, reads, S).
+    """
+
+    noise_cm: FloatArray
+    missed: npt.NDArray[np.bool_]
+
+    @classmethod
+    def draw(cls, layout: SensorLayout, keys: Sequence[Sequence[int]], reads: int) -> TrialNoise:
+        """The noise of ``reads`` observations of each trial, from its own stream: the
+        generator seeded by its key (:func:`trial_noise_keys`) draws its Gaussian noise, all
+        observations at once, then its dropouts. So a trial's noise does not depend on the
+        other trials of its batch, nor on how many moves it makes."""
+        width = layout.n_sensors
+        noise = np.zeros((len(keys), reads, width))
+        missed = np.zeros((len(keys), reads, width), dtype=np.bool_)
+        for i, key in enumerate(keys):
+            rng = np.random.default_rng(list(key))
+            if layout.noise_cm:
+                noise[i] = rng.normal(0.0, layout.noise_cm, size=(reads, width))
+            if layout.dropout:
+                missed[i] = rng.random((reads, width)) < layout.dropout
+        return cls(noise, missed)
+
+    def renew(self, rows: IntArray, other: TrialNoise) -> None:
+        """Give the trials in ``rows`` the noise of ``other`` (new trials in those slots)."""
+        self.noise_cm[rows] = other.noise_cm
+        self.missed[rows] = other.missed
+
+    def apply(
+        self, layout: SensorLayout, readings_cm: FloatArray, rows: IntArray, moves: IntArray
+    ) -> FloatArray:
+        """Readings [cm] (n, S) of trials ``rows`` after ``moves`` moves, with their noise
+        (clipped to [0, range]) and dropouts (the range)."""
+        at = (np.asarray(rows), np.asarray(moves))
+        noisy = np.clip(readings_cm + self.noise_cm[at], 0.0, layout.range_cm)
+        return np.where(self.missed[at], layout.range_cm, noisy)
 
 
 __all__ = [
@@ -570,7 +601,7 @@ __all__ = [
     "LayoutSensors",
     "SensorLayout",
     "SensorSite",
-    "add_noise",
+    "TrialNoise",
     "get_layout",
     "trial_noise_keys",
 ]

@@ -518,10 +518,18 @@ def _execute_ray(
     try:
         task = ray.remote(num_cpus=1)(_execute)
         pending = {task.remote(spec): i for i, spec in enumerate(specs)}
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
-                yield pending.pop(ref), ray.get(ref)
+        try:
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    yield pending.pop(ref), ray.get(ref)
+        except BaseException:
+            # A cluster this sweep did not start outlives it: leave nothing running there.
+            # The queued runs are dropped; a running one gets a KeyboardInterrupt and writes
+            # its checkpoint, as in a local worker.
+            for ref in pending:
+                ray.cancel(ref)
+            raise
     finally:
         if started_here:
             ray.shutdown()

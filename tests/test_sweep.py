@@ -157,6 +157,38 @@ def test_sweep_on_ray_equals_one_process(tmp_path) -> None:
     assert result["same"] and result["down"]
 
 
+_RAY_INTERRUPT_CHILD = """
+import json, sys, time
+from pathlib import Path
+import ray
+from oscar_kit.sweep import RunSpec, _execute_ray, config_from_dict
+# A cluster the sweep does not start (as with --ray-address HOST:PORT): one CPU, so the runs
+# go one at a time and the sweep's end cannot shut them down with the cluster.
+ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, configure_logging=False)
+out = Path(sys.argv[1])
+cfg = {"generations": 30, "final_protocol": True, "params": {"n_neurons": 40, "n_blueprints": 10}}
+specs = [RunSpec("a", s, config_from_dict({**cfg, "seed": s}), out / f"seed{s}") for s in range(3)]
+runs = _execute_ray(specs, 1, "auto")
+started = time.perf_counter()
+first, _ = next(runs)
+one_run = time.perf_counter() - started  # an upper bound: it includes the worker's start
+runs.close()  # what an interrupt does to the sweep at its yield
+time.sleep(2.5 * one_run + 5.0)  # long enough for the other two runs to end, if they ran
+ended = [(out / f"seed{s}" / "final_report.json").is_file() for s in range(3)]
+print(json.dumps({"first": first, "ended": ended, "up": ray.is_initialized()}))
+"""
+
+
+def test_an_interrupted_sweep_leaves_no_run_on_a_ray_cluster(tmp_path) -> None:
+    """Interrupted after its first run, a sweep on a Ray cluster it did not start cancels
+    the rest: the queued run never starts and the running one stops (without the cancel,
+    the cluster ran both to their end after the sweep had gone)."""
+    result = run_ray_script(_RAY_INTERRUPT_CHILD, tmp_path, str(tmp_path))
+    assert result["first"] == 0 and result["up"]
+    assert result["ended"] == [True, False, False]
+    assert not (tmp_path / "seed2").exists()
+
+
 def test_a_polish_added_later_resumes_and_a_stale_secondary_is_rerun(tmp_path) -> None:
     from oscar_kit.network import ControllerNetwork, network_digest
     from oscar_kit.sweep import RunSpec, run_specs

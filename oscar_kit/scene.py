@@ -11,6 +11,7 @@ The paper's 12 obstacle placements (Moriarty & Miikkulainen 1996, Fig. 4; design
 
 from __future__ import annotations
 
+import hashlib
 import math
 import operator
 from collections.abc import Iterable, Sequence
@@ -237,6 +238,20 @@ class Scene:
         self.floor = bool(floor)
         self.name = name
         self.placement = placement
+
+    def digest(self) -> bytes:
+        """16 bytes that name the scene's geometry (every obstacle's vertices and faces, in
+        order, and the floor): equal for equal scenes, whichever world or index holds them
+        (the key of a trial's sensor noise, :func:`~oscar_kit.world.layout.trial_noise_keys`)."""
+        cached: bytes | None = getattr(self, "_digest", None)
+        if cached is None:
+            h = hashlib.blake2b(b"floor" if self.floor else b"nofloor", digest_size=16)
+            for o in self.obstacles:
+                h.update(np.ascontiguousarray(o.mesh.vertices, dtype=np.float64).tobytes())
+                h.update(np.ascontiguousarray(o.mesh.faces, dtype=np.int64).tobytes())
+            cached = h.digest()
+            self._digest = cached
+        return cached
 
     def obstacle_distance(self, point: npt.ArrayLike) -> float:
         """Distance from a point [m] to the nearest obstacle (0 inside one; inf if none)."""

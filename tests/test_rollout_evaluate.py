@@ -42,6 +42,16 @@ def test_primary_report_equals_serial(robot, mode) -> None:
     )
 
 
+def test_a_noisy_report_equals_serial(robot) -> None:
+    """Under sensor noise too: a trial meets the same noise whichever path runs it (its key is
+    its start, target and scene's geometry, not the scene's index in a world)."""
+    net = ok.load_pretrained("primary", "hand")
+    noisy = net.rules.sensors.replace(noise_cm=1.0, dropout=0.05, seed=11)
+    slow = ok.evaluate(net, robot=robot, sensors=noisy)
+    _compare(evaluate_networks(net, robot=robot, rules=net.rules.replace(sensors=noisy)), slow)
+    assert slow.pct_within_10cm < ok.evaluate(net, robot=robot).pct_within_10cm
+
+
 @pytest.mark.parametrize("mode", ["hand", "full_arm"])
 def test_two_stage_report_equals_serial(robot, mode) -> None:
     primary, secondary = ok.load_pretrained("primary", mode), ok.load_pretrained("secondary", mode)

@@ -4,8 +4,8 @@ noise.
 
 Each group of networks is a folder of runs (``oscar-kit sweep ... --out DIR`` makes one per
 variant: ``DIR/<variant>/seed<k>/best.npz``). Each network is evaluated under the rules and
-layout it records; "noisy" adds Gaussian noise of 1 cm and a 5% dropout to its layout
-(seeded). DLS and the planner read no sensors, so noise does not change them; they are
+layout it records, noise-free; "noisy" adds Gaussian noise of 1 cm and a 5% dropout to its
+layout (seeded). DLS and the planner read no sensors, so noise does not change them; they are
 evaluated once per scene set (``--no-baselines`` leaves them out).
 
 Run: ``python docs/experiments/whole_arm_table.py --networks "LABEL=FOLDER" [--networks ...]
@@ -39,24 +39,35 @@ def _summary(reports: list[dict[str, float]]) -> dict[str, object]:
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def network_groups(parser: argparse.ArgumentParser) -> dict[str, list[Path]]:
+    """Adds ``--networks LABEL=FOLDER`` (repeatable) to ``parser``, parses the command line
+    and returns each label's network files: every ``FOLDER/seed*/best.npz``, or ``FOLDER``
+    itself if it is one ``.npz``. A label without files is a usage error."""
     parser.add_argument(
         "--networks",
         action="append",
         default=[],
         metavar="LABEL=FOLDER",
-        help="a row: the best.npz of every FOLDER/seed*/ (repeatable)",
+        help="a group: the best.npz of every FOLDER/seed*/, or one .npz (repeatable)",
     )
-    parser.add_argument("--no-baselines", action="store_true", help="leave out DLS, planner")
-    args = parser.parse_args()
-    groups: dict[str, list[ok.ControllerNetwork]] = {}
+    args, _ = parser.parse_known_args()
+    groups = {}
     for item in args.networks:
         label, sep, folder = item.partition("=")
-        paths = sorted(Path(folder).glob("seed*/best.npz"))
-        if not sep or not paths:
-            parser.error(f"--networks {item!r}: want LABEL=FOLDER, a folder of seed*/best.npz")
-        groups[label] = [ok.ControllerNetwork.load(p) for p in paths]
+        path = Path(folder)
+        paths = [path] if path.suffix == ".npz" else sorted(path.glob("seed*/best.npz"))
+        if not sep or not all(p.is_file() for p in paths) or not paths:
+            parser.error(f"--networks {item!r}: want LABEL=FOLDER (seed*/best.npz) or LABEL=FILE")
+        groups[label] = paths
+    return groups
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--no-baselines", action="store_true", help="leave out DLS, planner")
+    found = network_groups(parser)
+    args = parser.parse_args()
+    groups = {k: [ok.ControllerNetwork.load(p) for p in paths] for k, paths in found.items()}
     robot = ok.Oscar6()
     scene_sets = {"paper placements": None, "mixed-v1 test scenes": load_benchmark("mixed-v1").test}
     baselines: dict[str, ok.Controller] = {}
@@ -72,7 +83,8 @@ def main() -> None:
             for noisy in (False, True):
                 reports = []
                 for net in nets:
-                    layout = net.rules.sensors.replace(**NOISE) if noisy else None
+                    clean = net.rules.sensors.without_noise()
+                    layout = clean.replace(**NOISE) if noisy else clean
                     report = ok.evaluate(net, robot=robot, scenes=scenes, sensors=layout)
                     reports.append(report.to_dict())
                 row[label + (", noisy" if noisy else "")] = _summary(reports)

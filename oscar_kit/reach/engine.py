@@ -344,7 +344,8 @@ class Lockstep:
         own stream (:meth:`TrialNoise.draw <oscar_kit.world.layout.TrialNoise.draw>`)."""
         if not self.layout.noisy:
             return None
-        keys = trial_noise_keys(self.layout, q0, target, sc)
+        scenes = [self.world.scenes[int(s)].digest() for s in sc]
+        keys = trial_noise_keys(self.layout, q0, target, scenes)
         return TrialNoise.draw(self.layout, keys, self.rules.max_moves + 1)
 
     def step(self, stop: npt.ArrayLike, dq: npt.ArrayLike) -> None:

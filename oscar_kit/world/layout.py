@@ -433,15 +433,16 @@ def get_layout(layout: str | SensorLayout | Mapping[str, Any] | None) -> SensorL
 
 
 def trial_noise_keys(
-    layout: SensorLayout, start_q: FloatArray, target: FloatArray, scene: IntArray
+    layout: SensorLayout, start_q: FloatArray, target: FloatArray, scenes: Sequence[bytes]
 ) -> list[list[int]]:
-    """Per trial, the seed sequence of its noise stream: ``[layout.seed, trial hash...]``."""
+    """Per trial, the seed sequence of its noise stream: ``[layout.seed, trial hash...]``,
+    the hash of its start, target and scene (``scenes``: each trial's
+    :meth:`Scene.digest <oscar_kit.scene.Scene.digest>`), so that a trial meets the same
+    noise on every path that runs it."""
     keys = []
-    for q, t, s in zip(start_q, target, scene, strict=True):
+    for q, t, s in zip(start_q, target, scenes, strict=True):
         digest = hashlib.blake2b(
-            np.asarray(q, np.float64).tobytes()
-            + np.asarray(t, np.float64).tobytes()
-            + int(s).to_bytes(8, "little", signed=True),
+            np.asarray(q, np.float64).tobytes() + np.asarray(t, np.float64).tobytes() + s,
             digest_size=16,
         ).digest()
         keys.append([layout.seed, *np.frombuffer(digest, dtype=np.uint32).tolist()])

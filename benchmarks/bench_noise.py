@@ -6,7 +6,7 @@ trials), from the shipped primary of each mode.
 Run: ``python benchmarks/bench_noise.py [--repeats R]``. A benchmark, not a test. Each trial's
 noise is drawn once, when it starts (:class:`~oscar_kit.world.layout.TrialNoise`); before that,
 with one generator per observation, a full-arm generation under noise took 11.3 s against
-1.0 s noise-free on this 2-core machine.
+1.0 s noise-free on this 2-core machine; the fused hand-mode loop reads noisy sensors too.
 """
 
 from __future__ import annotations

@@ -53,6 +53,23 @@ def test_fused_loop_equals_the_step_loop_to_rounding(
     check_protocol_corpus(robot, numpy_path, fused, "hand", joint_limits, _equal_to_rounding)
 
 
+@pytest.mark.parametrize("sensors", ["paper", "paper_camera", "camera_proximity"])
+def test_fused_loop_reads_noisy_sensors_as_the_step_loop(robot, backends, fused, sensors) -> None:
+    """Sensor noise and dropout on the fused loop: each trial's own noise, applied to the
+    distances before the reading, as the numpy step loop applies it (equal to rounding); and
+    the noise changes what the networks do."""
+    numpy_path, _ = backends
+    trials = protocol_batch(robot, seed=0)
+    w_in, w_out = moving_networks(np.random.default_rng(9), len(trials))
+    layout = ok.world.layout.get_layout(sensors).replace(noise_cm=2.0, dropout=0.1, seed=3)
+    rules = ReachRules(mode="hand", sensors=layout)
+    want = numpy_path.run(w_in, w_out, trials, rules)
+    assert len(_equal_to_rounding(fused.run(w_in, w_out, trials, rules), want)) == 0
+    clean = fused.run(w_in, w_out, trials, rules.replace(sensors=layout.without_noise()))
+    moved = np.any(np.abs(clean.final_q - want.final_q) > 1e-6, axis=1)
+    assert moved.sum() > len(trials) // 4, moved.sum()
+
+
 @pytest.mark.parametrize(
     ("sensors", "joint_limits"),
     [
@@ -66,11 +83,11 @@ def test_fused_loop_reads_the_hand_frame_sensors(
     robot, backends, fused, sensors: str, joint_limits: str
 ) -> None:
     """The paper's six sensors along the hand's axes (they turn with it) run on the fused loop,
-    equal to the numpy step loop to rounding; noisy ones stay on the numpy path."""
+    equal to the numpy step loop to rounding; noisy ones too (below)."""
     numpy_path, compiled = backends
     rules = ReachRules(mode="hand", sensors=sensors)
     assert fused.per_trial_cost(rules) and not compiled.per_trial_cost(rules)
-    assert not fused.per_trial_cost(rules.replace(sensors=rules.sensors.replace(noise_cm=0.5)))
+    assert fused.per_trial_cost(rules.replace(sensors=rules.sensors.replace(noise_cm=0.5)))
     check_protocol_corpus(
         robot, numpy_path, fused, "hand", joint_limits, _equal_to_rounding, sensors
     )

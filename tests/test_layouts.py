@@ -496,8 +496,12 @@ def test_the_hand_kernel_reads_the_paper_sensors_in_either_frame(robot) -> None:
         a = Lockstep(slow, rules, trials.start_q, trials.target, trials.placement)
         b = Lockstep(fast, rules, trials.start_q, trials.target, trials.placement)
         assert a.kernel is None and isinstance(b.kernel, HandKernel)
-        noisy = rules.replace(sensors=rules.sensors.replace(noise_cm=0.5))
-        assert Lockstep(fast, noisy, trials.start_q, trials.target, trials.placement).kernel is None
+        # Noisy, they are read by the kernel too, and get their noise as the numpy path's.
+        noisy = rules.replace(sensors=rules.sensors.replace(noise_cm=0.5, dropout=0.1, seed=2))
+        c = Lockstep(slow, noisy, trials.start_q, trials.target, trials.placement)
+        d = Lockstep(fast, noisy, trials.start_q, trials.target, trials.placement)
+        assert c.kernel is None and isinstance(d.kernel, HandKernel)
+        np.testing.assert_array_equal(d.inputs().sensors_cm, c.inputs().sensors_cm)
         rng = np.random.default_rng(7)
         seen_close = 0
         while a.running:

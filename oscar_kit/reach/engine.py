@@ -208,24 +208,26 @@ class Lockstep:
         #: Each trial's sensor noise for all its observations, drawn now (None: noise-free).
         self._noise = self._draw_noise(q0, target, sc)
         #: The compiled move where it applies, else ``None``: numpy. Hand mode: with the
-        #: paper's noise-free six hand sensors in either reading, along world axes or the
-        #: hand's frame (which it reads too, :meth:`HandKernel.reads`); full arm: with any
+        #: paper's six hand sensors in either reading, along world axes or the hand's frame
+        #: (which it reads too, :meth:`HandKernel.reads`), noisy or not; full arm: with any
         #: sensors (the paper's noise-free world-axis ones read by the kernel). Other layouts
         #: are read by the world's compiled ``layout_reader`` where it applies, in either
-        #: mode; noise added by numpy.
+        #: mode; noise added by numpy (and by the fused hand-mode loop).
         self.kernel: HandKernel | ArmKernel | None = None
         if self._full_arm:
             self.kernel = world.kernel(rules.mode)
-        elif self.layout.hand_six_frame is not None:
+        elif self.layout.without_noise().hand_six_frame is not None:
             hand_kernel = world.kernel(rules.mode)
-            if isinstance(hand_kernel, HandKernel) and hand_kernel.reads(self.layout):
+            if isinstance(hand_kernel, HandKernel) and hand_kernel.reads(
+                self.layout.without_noise()
+            ):
                 self.kernel = hand_kernel
         #: Whether the kernel reads the sensors: the hand kernel always, the full-arm one the
         #: paper's world-axis sensors (in the hand's frame if ``_body_frame``: hand mode).
         self._kernel_reads = self.kernel is not None and (
             self.layout.paper_geometry or not self._full_arm
         )
-        self._body_frame = self.layout.hand_six_frame == "body"
+        self._body_frame = self.layout.without_noise().hand_six_frame == "body"
         self._hand, self._camera, self._poses = self._poses_of(self._q)
         self.start_hand = self._hand.copy()
         self._pairs = self._pairs_of(self._q, self._poses)
@@ -296,6 +298,8 @@ class Lockstep:
                 self.layout.range_cm,
                 self.layout.offset_cap == "direction",
             )
+            if self._noise is not None:
+                distance_cm = self._noise.apply(self.layout, distance_cm, idx, self.moves[idx])
             sensors_cm = self.layout.encode(distance_cm)
         else:
             offset_cm = capped_offsets_cm(
@@ -547,6 +551,7 @@ class Lockstep:
             self.layout.range_cm,
             self.layout.joint_inputs,
             self.layout.offset_cap == "direction",
+            None if self._noise is None else self._noise.rows(idx),
         )
         bad = np.flatnonzero(status == RUN_NONFINITE)
         if len(bad):  # the first to fail in the step loop: fewest moves, then lowest trial

@@ -142,13 +142,14 @@ class BatchedBackend(RolloutBackend):
         """Whether a batch's cost under ``rules`` grows with its trials (the fused compiled
         loop, trial by trial) rather than staying nearly flat (the numpy lock-step loop,
         whose cost is mostly per move of the whole batch): splitting a batch pays only then.
-        The fused loop runs the paper's six noise-free hand sensors at any range, along world
-        axes or the hand's frame, in either reading (:meth:`HandKernel.reads
+        The fused loop runs the paper's six hand sensors at any range, along world axes or
+        the hand's frame, in either reading, noisy or not (:meth:`HandKernel.reads
         <oscar_kit.world.compiled.HandKernel.reads>`)."""
-        if not self.fused or rules.sensors.hand_six_frame is None:
+        sensors = rules.sensors.without_noise()
+        if not self.fused or sensors.hand_six_frame is None:
             return False
         kernel = self.world.kernel(rules.mode)
-        return isinstance(kernel, HandKernel) and kernel.reads(rules.sensors)
+        return isinstance(kernel, HandKernel) and kernel.reads(sensors)
 
     def tools(self, mode: Mode) -> tuple[BatchContacts, MoveChecker]:
         """The (cached) contact queries and move checker of a mode."""

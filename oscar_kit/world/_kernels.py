@@ -662,12 +662,17 @@ def _run_networks(
     s_dirs: FloatArray,
     s_radius: float,
     joint_inputs: bool,
+    noisy: bool,
+    noise_cm: FloatArray,
+    missed: BoolArray,
 ) -> None:
     """Run trials ``todo`` to their ends with their networks; ``status`` gets each end.
 
     Per trial and move: observe (the sensors along world axes, or with ``body_frame`` along
-    ``s_dirs`` in the hand's frame from a sphere of ``s_radius`` [m]; read as ``range_cm`` minus
-    their distance if ``proximity``, the layout reading of ``SensorLayout.encode``; then the
+    ``s_dirs`` in the hand's frame from a sphere of ``s_radius`` [m]; if ``noisy``, trial
+    ``t``'s distances after ``m`` moves get ``noise_cm[t, m]``, clipped to [0, range], and
+    read the range where ``missed[t, m]``, as ``TrialNoise.apply`` does; read as ``range_cm``
+    minus their distance if ``proximity``, the layout reading of ``SensorLayout.encode``; then the
     controlled joints' angles [rad] if ``joint_inputs``), the
     network's forward pass (inputs summed in order), the action rule of ``decode_actions``,
     the move and its check, with the sphere-box contact decided in closed form.
@@ -733,6 +738,13 @@ def _run_networks(
                     x_offset,
                     x_sensors,
                 )
+            if noisy:
+                m = moves[t]
+                for d in range(6):
+                    if missed[t, m, d]:
+                        x_sensors[d] = range_cm
+                    else:
+                        x_sensors[d] = min(max(x_sensors[d] + noise_cm[t, m, d], 0.0), range_cm)
             if proximity:
                 for d in range(6):
                     x_sensors[d] = range_cm - x_sensors[d]

@@ -45,7 +45,7 @@ from oscar_kit.errors import InvalidArgument
 from oscar_kit.reach.rules import CODE_COLLISION, CODE_ILLEGAL
 from oscar_kit.world.contacts import BROAD_MARGIN_M, FLOOR_SLACK_M, BatchContacts
 from oscar_kit.world.kinematics import ChainKinematics
-from oscar_kit.world.layout import SensorLayout
+from oscar_kit.world.layout import SensorLayout, TrialNoise
 from oscar_kit.world.motion import ALLOWED, BRANCHING, SINGLES, SUBSTEP_M, MoveChecker
 from oscar_kit.world.sensors import SENSOR_DIRECTIONS, BatchSensors
 
@@ -367,6 +367,7 @@ class HandKernel(_Observer):
         range_cm: float | None = None,
         joint_inputs: bool = False,
         cap_direction: bool = False,
+        noise: TrialNoise | None = None,
     ) -> tuple[IntArray, FloatArray]:
         """Run every trial to its end, trial *i* moved by network *i* (the fused loop).
 
@@ -377,7 +378,10 @@ class HandKernel(_Observer):
         ``body_frame``: along the hand's frame's axes (``paper_camera``, :meth:`observe`);
         ``range_cm``: the sensors' range (the world's, 10 cm, if ``None``); ``joint_inputs``:
         the networks also read the controlled joints' angles [rad], after the sensors (12
-        inputs); ``cap_direction``: the offsets capped as a whole (``offset_cap="direction"``).
+        inputs); ``cap_direction``: the offsets capped as a whole (``offset_cap="direction"``);
+        ``noise``: the trials' sensor noise (row *i* trial *i*'s, :class:`TrialNoise
+        <oscar_kit.world.layout.TrialNoise>`), applied to the distances before the reading,
+        bit for bit as the step loop applies it.
 
         Two things differ from the step loop's arithmetic, both within rounding:
 
@@ -452,6 +456,9 @@ class HandKernel(_Observer):
             self.dirs,
             self.hand_radius_m,
             bool(joint_inputs),
+            noise is not None,
+            np.zeros((n, 1, 6)) if noise is None else np.ascontiguousarray(noise.noise_cm),
+            np.zeros((n, 1, 6), np.bool_) if noise is None else np.ascontiguousarray(noise.missed),
         )
         return status, outputs
 

@@ -575,6 +575,10 @@ class TrialNoise:
                 missed[i] = rng.random((reads, width)) < layout.dropout
         return cls(noise, missed)
 
+    def rows(self, rows: IntArray) -> TrialNoise:
+        """The noise of the trials ``rows`` (copies)."""
+        return TrialNoise(self.noise_cm[rows], self.missed[rows])
+
     def renew(self, rows: IntArray, other: TrialNoise) -> None:
         """Give the trials in ``rows`` the noise of ``other`` (new trials in those slots)."""
         self.noise_cm[rows] = other.noise_cm

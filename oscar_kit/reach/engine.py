@@ -321,7 +321,7 @@ class Lockstep:
     def _sensors_cm(self, idx: IntArray, q: FloatArray, hand: FloatArray) -> FloatArray:
         """The layout's readings of rows ``idx`` (compiled in either mode where the full-arm
         kernel applies, :meth:`World.layout_reader <oscar_kit.world.model.World.layout_reader>`;
-        else numpy; the paper's noise-free sensors with a compiled move are read by
+        else numpy; the paper's six hand sensors with the compiled hand-mode move are read by
         :meth:`_observe`), with its noise if any: the
         noise of a trial's observations is drawn from its own stream when it starts
         (:meth:`_draw_noise`), so reading one twice gives the same values; then the

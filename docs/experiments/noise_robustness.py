@@ -11,7 +11,7 @@ layout (seeded, so every network meets the same noise on the same trial), on:
 * the test protocol (the 50 test targets, 587 trials), which only reports.
 
 Run: ``python docs/experiments/noise_robustness.py --networks "LABEL=FOLDER" [--networks ...]``
-(batched; under a minute a network on one core). Prints one JSON object: per group, each
+(batched; about 10 s a network on one core). Prints one JSON object: per group, each
 network's ``[% within 10 cm, % collisions, mean final distance cm]`` per protocol and noise,
 and their mean and standard deviation.
 """

@@ -423,7 +423,8 @@ def run_specs(
     each run's ``{"row": runs.csv row, "history": [...]}``.
 
     ``workers`` > 1 runs that many at once in local processes; ``ray_address`` runs each as a
-    Ray task instead (``"local"``: a local instance on 127.0.0.1 with ``workers`` CPUs).
+    Ray task instead (``"local"``: a local instance on 127.0.0.1 with ``workers`` CPUs; on a
+    running cluster, as many at once as it has CPUs).
     """
     results: dict[int, dict[str, Any]] = {}
     bar = None
@@ -517,16 +518,31 @@ def _execute_ray(
     ray, started_here = start_ray(workers, address)
     try:
         task = ray.remote(num_cpus=1)(_execute)
-        pending = {task.remote(spec): i for i, spec in enumerate(specs)}
+        # No more runs are on the cluster at once than it has CPUs for (``workers`` on a local
+        # instance); the rest wait here, so that an interrupt has no queued task to take back
+        # (a cancel can lose the race with a task the cluster is handing to a worker).
+        window = workers if started_here else int(ray.cluster_resources().get("CPU", workers))
+        window = max(window, 1)
+        queue = list(enumerate(specs))[::-1]
+        pending: dict[Any, int] = {}
+
+        def submit() -> None:
+            while queue and len(pending) < window:
+                i, spec = queue.pop()
+                pending[task.remote(spec)] = i
+
         try:
+            submit()
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1)
                 for ref in done:
-                    yield pending.pop(ref), ray.get(ref)
+                    i = pending.pop(ref)
+                    submit()
+                    yield i, ray.get(ref)
         except BaseException:
             # A cluster this sweep did not start outlives it: leave nothing running there.
-            # The queued runs are dropped; a running one gets a KeyboardInterrupt and writes
-            # its checkpoint, as in a local worker.
+            # The runs under way get a KeyboardInterrupt and write their checkpoints, as in a
+            # local worker; the runs not yet sent are dropped.
             for ref in pending:
                 ray.cancel(ref)
             raise

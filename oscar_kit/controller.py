@@ -34,6 +34,10 @@ FloatArray = npt.NDArray[np.float64]
 
 #: The visual input cap of the paper (§4.2) [cm].
 TARGET_CAP_CM = 10.0
+#: The constant a sensor layout with ``bias_input`` feeds the networks' last input: a clear
+#: sensor's reading under the paper's 10 cm range, so SANE's weight scale treats it as it
+#: treats the other inputs.
+BIAS_INPUT = 10.0
 #: How the target offset is capped: ``"components"``, the paper's (each component to ±10 cm on
 #: its own, so a far target reads ±10 in every component beyond the cap), or ``"direction"``
 #: (the offset scaled as a whole until its largest component is ±10 cm: it keeps the
@@ -98,6 +102,8 @@ class Observation:
             ``joint_inputs`` (network inputs 10-12), else empty.
         offset_cap: How :attr:`offset_cm` is capped (the task's sensor layout's
             ``offset_cap``; :data:`OffsetCap`).
+        bias_input: Whether the networks also read the constant :data:`BIAS_INPUT`, last (the
+            task's sensor layout's ``bias_input``).
     """
 
     q: FloatArray
@@ -108,6 +114,7 @@ class Observation:
     camera_rotation: FloatArray = field(default_factory=lambda: np.eye(3))
     joints_rad: FloatArray = field(default_factory=lambda: np.empty(0))
     offset_cap: OffsetCap = "components"
+    bias_input: bool = False
 
     @property
     def offset_camera_m(self) -> FloatArray:
@@ -123,8 +130,9 @@ class Observation:
     @property
     def vector(self) -> FloatArray:
         """The network inputs: capped offset [cm], the sensors [cm], then the joint angles
-        [rad] if the layout reads them (9 for the paper)."""
-        return np.concatenate([self.offset_cm, self.sensors_cm, self.joints_rad])
+        [rad] and the constant if the layout reads them (9 for the paper)."""
+        bias = [BIAS_INPUT] if self.bias_input else []
+        return np.concatenate([self.offset_cm, self.sensors_cm, self.joints_rad, bias])
 
     @property
     def distance_m(self) -> float:

@@ -6,7 +6,8 @@ Importing this module registers ``OscarReach-v0``. One episode is one trial of
 * observation, ``Box(9,)`` float32: target − hand [cm] capped to ±10, then the six proximity
   sensors [cm] (world −x, +x, −y, +y, +z, −z), range 0..10; under another sensor layout
   (``rules.sensors``) ``Box(3 + sensors,)``, the layout's sensors in its order, and under a
-  layout with ``joint_inputs`` the three controlled joints' angles [rad] after them;
+  layout with ``joint_inputs`` the three controlled joints' angles [rad] after them, and
+  under one with ``bias_input`` the constant ``controller.BIAS_INPUT`` last;
 * action, ``Box(7,)`` float32, design §4 order ``[dir1, mag1, dir2, mag2, dir3, mag3, override]``:
   joint *i* moves by ``sign(dir_i) * mag_i * step_limit`` (``dir`` in [-1, 1], ``mag`` in
   [0, 1]); ``override > 0`` stops the arm without moving (activations within
@@ -32,7 +33,7 @@ import numpy.typing as npt
 from gymnasium import spaces
 
 from oscar_kit.collision import Mode
-from oscar_kit.controller import TARGET_CAP_CM, decode_action
+from oscar_kit.controller import BIAS_INPUT, TARGET_CAP_CM, decode_action
 from oscar_kit.errors import InvalidArgument, InvalidPlacement, InvalidTarget, check_choice
 from oscar_kit.reach.engine import Lockstep
 from oscar_kit.reach.results import row_distances
@@ -171,9 +172,14 @@ def observation_spaces(layout: SensorLayout | None = None) -> tuple[spaces.Box, 
     """The observation and action spaces of one arm (see the module docstring); the
     observation has 3 + the layout's sensors entries (9 for the paper's)."""
     layout = PAPER_LAYOUT if layout is None else layout
-    n, j = layout.n_sensors, layout.n_joint_inputs
-    low = np.array([-TARGET_CAP_CM] * 3 + [0.0] * n + [-np.pi] * j, dtype=np.float32)
-    high = np.array([TARGET_CAP_CM] * 3 + [layout.range_cm] * n + [np.pi] * j, dtype=np.float32)
+    n, j, b = layout.n_sensors, layout.n_joint_inputs, int(layout.bias_input)
+    low = np.array(
+        [-TARGET_CAP_CM] * 3 + [0.0] * n + [-np.pi] * j + [BIAS_INPUT] * b, dtype=np.float32
+    )
+    high = np.array(
+        [TARGET_CAP_CM] * 3 + [layout.range_cm] * n + [np.pi] * j + [BIAS_INPUT] * b,
+        dtype=np.float32,
+    )
     actions = spaces.Box(
         np.array([-1, 0, -1, 0, -1, 0, -1], dtype=np.float32),
         np.ones(7, dtype=np.float32),

@@ -267,7 +267,8 @@ class ControllerNetwork:
             raise InvalidArgument(
                 f"network inputs must have last dimension {self.n_inputs} (3 offsets, the "
                 f"{self.layout.n_sensors} sensors of layout {self.layout.name!r}"
-                f"{' and 3 joint angles' if self.layout.joint_inputs else ''}), got {arr.shape}"
+                f"{' and 3 joint angles' if self.layout.joint_inputs else ''}"
+                f"{' and the constant' if self.layout.bias_input else ''}), got {arr.shape}"
             )
         return forward(self.w_in, self.w_out, arr)
 

@@ -167,6 +167,7 @@ class ReachTask:
             np.asfortranarray(rotation[0]),
             joints,
             self.rules.sensors.offset_cap,
+            self.rules.sensors.bias_input,
         )
 
     def apply(self, q: FloatArray, dq: FloatArray) -> FloatArray:
@@ -264,6 +265,7 @@ class ReachTask:
                 np.asfortranarray(seen.camera_rotation[0]),
                 seen.joints_rad[0].copy(),
                 self.rules.sensors.offset_cap,
+                self.rules.sensors.bias_input,
             )
             action = validate_action(act(obs), n_ctrl, self.step_limit_rad)
             if action.stop:

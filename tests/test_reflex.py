@@ -299,7 +299,7 @@ def test_a_reflex_trained_under_noise_reads_it_and_records_the_clean_layout(robo
     [
         ({"sensors": "arm", "reflex_sensors": "paper_camera"}, "at least its sensors"),
         ({"reflex_sensors": "camera_proximity"}, "must have the network's reading"),
-        ({"reflex_sensors": "camera_direction"}, "joint inputs and offset cap"),
+        ({"reflex_sensors": "camera_direction"}, "bias input and offset cap"),
         ({"reflex_sensors": "nope"}, "valid sensor layouts are: 'paper'"),
         ({"reflex_blocked": 1.5}, r"reflex_blocked must be a share in \[0, 1\]"),
         ({"reflex_penalty": -1.0}, "reflex_penalty must be a finite number >= 0"),
@@ -382,3 +382,34 @@ def test_joint_inputs_are_held_like_the_offsets(robot, tmp_path):
     assert reflex.runner.rules.sensors.name == "camera_joints"
     with pytest.raises(InvalidArgument, match="joint angles"):
         Reflex(_config(sensors="paper_joints"), run.runner, start, run.fitness, tmp_path)
+
+
+def test_a_bias_input_is_searched_with_the_sensors(robot, tmp_path):
+    """Under a layout with a constant input the reflex adapts the sensor and constant
+    columns, holding each unit's input when every sensor is clear: free space is left alone,
+    while the sensor weights' sums may change (they cannot without the constant)."""
+    start = _network(9, "paper_bias")
+    cfg = _config(sensors="paper_bias", reflex_sensors="camera_bias")
+    run = EvolutionRun(cfg, tmp_path, robot=robot, progress=False)
+    reflex = Reflex(cfg, run.runner, start, run.fitness, tmp_path)
+    rng = np.random.default_rng(3)
+    assert reflex.start_point().size == 16 * 7
+    points = reflex.start_point() + rng.normal(size=(4, reflex.start_point().size))
+    w_in, _ = reflex._matrices(points)
+    np.testing.assert_array_equal(w_in[:, :, :3], np.broadcast_to(start.w_in[:, :3], (4, 16, 3)))
+    assert not np.allclose(w_in[:, :, 9], start.w_in[:, 9])
+    assert not np.allclose(w_in[:, :, 3:9].sum(axis=2), start.w_in[:, 3:9].sum(axis=1))
+    free = np.concatenate([_inputs(rng, 10.0), np.full((50, 1), 10.0)], axis=1)
+    for i in range(len(points)):
+        np.testing.assert_allclose(
+            forward(w_in[i], start.w_out, free), forward(start.w_in, start.w_out, free), atol=1e-12
+        )
+    assert reflex.runner.rules.sensors.name == "camera_bias"
+    with pytest.raises(InvalidArgument, match="bias input"):
+        Reflex(
+            _config(sensors="paper_bias", reflex_sensors="paper_camera"),
+            run.runner,
+            start,
+            run.fitness,
+            tmp_path,
+        )

@@ -133,17 +133,19 @@ def check_reflex_layout(layout: SensorLayout, network: SensorLayout) -> SensorLa
 
     def shape(x: SensorLayout) -> str:
         joints = ", joint angles" if x.joint_inputs else ""
-        return f"{x.n_sensors} sensors, {x.reading!r}{joints}, offset cap {x.offset_cap!r}"
+        bias = ", a bias input" if x.bias_input else ""
+        return f"{x.n_sensors} sensors, {x.reading!r}{joints}{bias}, offset cap {x.offset_cap!r}"
 
-    mine = (layout.reading, layout.joint_inputs, layout.offset_cap)
+    mine = (layout.reading, layout.joint_inputs, layout.offset_cap, layout.bias_input)
     if (
-        mine != (network.reading, network.joint_inputs, network.offset_cap)
+        mine != (network.reading, network.joint_inputs, network.offset_cap, network.bias_input)
         or layout.n_sensors < network.n_sensors
     ):
         raise InvalidArgument(
             f"reflex_sensors {layout.name!r} ({shape(layout)}) must have the network's "
-            f"reading, joint inputs and offset cap and at least its sensors ({network.name!r}: "
-            f"{shape(network)}); set reflex_sensors to such a layout, or reflex_generations=0"
+            f"reading, joint inputs, bias input and offset cap and at least its sensors "
+            f"({network.name!r}: {shape(network)}); set reflex_sensors to such a layout, or "
+            "reflex_generations=0"
         )
     return layout
 

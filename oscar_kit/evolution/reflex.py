@@ -10,7 +10,11 @@ left alone:
 * every hidden unit's sensor weights may move only across the all-clear reading. Under the
   paper's ``"distance"`` reading a clear sensor reads the range (10 cm), so each unit keeps the
   sum of its sensor weights; under ``"proximity"`` a clear sensor reads 0 and every sensor
-  weight is free. Wherever no sensor sees anything, the network acts exactly as before;
+  weight is free. A layout with a constant input (``bias_input``) adds the constant's weights
+  to the search, under the same rule: a unit's input when every sensor is clear is held, so
+  its sensor weights may all grow while its constant's weight falls, and it then reacts to a
+  near reading on any sensor. Wherever no sensor sees anything, the network acts exactly as
+  before;
 * the network is first rewritten with one gene per unit (every sensor-to-hidden weight
   exists; :meth:`~oscar_kit.network.ControllerNetwork.from_matrices`), its connections and
   output weights as they were;
@@ -47,6 +51,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from oscar_kit.controller import BIAS_INPUT
 from oscar_kit.errors import InvalidArgument
 from oscar_kit.evolution.config import EvolutionConfig, check_reflex_layout
 from oscar_kit.evolution.polish import Polish
@@ -150,20 +155,25 @@ class Reflex(Polish):
             )
         w_in = grown_inputs(start.w_in / start.input_scale, start.layout, layout)
         w_out = start.w_out / start.output_scale
-        cols = layout.sensor_columns
         meta = {**start.metadata, "sensors": layout.to_dict()}
         dense = ControllerNetwork.from_matrices(w_in, w_out, start.stage, meta)
         dense = ControllerNetwork(
             dense.labels, dense.weights, start.stage, meta, start.input_scale, start.output_scale
         )
         self._w_in, self._w_out = w_in, w_out
-        #: The sensor columns of w_in (the joint angles after them, if any, stay as they are).
-        self._cols = cols
-        n_sensors = layout.n_sensors
-        #: The unit all-clear reading (None under "proximity": 0 when clear).
-        self._clear = (
-            None if layout.reading == "proximity" else np.full(n_sensors, 1.0 / np.sqrt(n_sensors))
+        cols = layout.sensor_columns
+        bias = [] if layout.bias_column is None else [layout.bias_column]
+        #: The columns of w_in searched: the sensors' and the constant's, if the layout has
+        #: one (the joint angles, if any, stay as they are).
+        self._cols = np.array([*range(cols.start, cols.stop), *bias], dtype=np.int64)
+        #: The all-clear input of those columns, as a unit vector (None under "proximity"
+        #: without a constant: every reading is 0 when clear).
+        clear = np.array(
+            [layout.encode(np.array(layout.range_cm)).item()] * layout.n_sensors
+            + [BIAS_INPUT] * len(bias)
         )
+        norm = float(np.linalg.norm(clear))
+        self._clear = None if norm == 0.0 else clear / norm
         super().__init__(config, runner, dense, fitness, out_dir)
 
     @staticmethod
@@ -185,12 +195,14 @@ class Reflex(Polish):
         return self.config.reflex_penalty
 
     def start_point(self) -> FloatArray:
-        """The start network's sensor-to-hidden weights (16 x sensors), flat."""
+        """The start network's sensor-to-hidden weights (16 x sensors, then the constant's
+        column if the layout has one), flat."""
         return self._w_in[:, self._cols].ravel().copy()
 
     def sensor_weights(self, points: FloatArray) -> FloatArray:
         """The sensor weights of search points (rows): the start's, moved by the points'
-        step across the all-clear reading only. Shape (points, 16, sensors)."""
+        step across the all-clear reading only. Shape (points, 16, sensors), and one more
+        column for the constant if the layout has one."""
         start = self._w_in[:, self._cols]
         step = np.asarray(points, dtype=np.float64).reshape(-1, *start.shape) - start
         if self._clear is not None:

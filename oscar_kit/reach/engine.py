@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from oscar_kit.collision import Contact
-from oscar_kit.controller import camera_offsets_m, capped_offsets_cm
+from oscar_kit.controller import BIAS_INPUT, camera_offsets_m, capped_offsets_cm
 from oscar_kit.errors import ControllerError, InvalidArgument, InvalidConfiguration
 from oscar_kit.network import N_OUTPUTS
 from oscar_kit.reach.episode import Episode
@@ -81,6 +81,8 @@ class MoveInputs:
             hand sensors).
         joints_rad: The controlled joints' angles [rad], (m, 3), under a layout with
             ``joint_inputs``; else (m, 0).
+        bias_input: Whether the networks also read the constant
+            :data:`~oscar_kit.controller.BIAS_INPUT`, last (the layout's ``bias_input``).
     """
 
     trial: IntArray
@@ -92,6 +94,7 @@ class MoveInputs:
     offset_cm: FloatArray
     sensors_cm: FloatArray
     joints_rad: FloatArray
+    bias_input: bool = False
 
     def __len__(self) -> int:
         return len(self.trial)
@@ -99,8 +102,9 @@ class MoveInputs:
     @property
     def vector(self) -> FloatArray:
         """The network inputs per row: capped offset [cm], the sensors [cm], then the joint
-        angles [rad] if the layout reads them (the paper's 9 inputs: no joints)."""
-        return np.concatenate([self.offset_cm, self.sensors_cm, self.joints_rad], axis=1)
+        angles [rad] and the constant if the layout reads them (the paper's 9 inputs)."""
+        bias = np.full((len(self), int(self.bias_input)), BIAS_INPUT)
+        return np.concatenate([self.offset_cm, self.sensors_cm, self.joints_rad, bias], axis=1)
 
 
 def check_starts(
@@ -316,6 +320,7 @@ class Lockstep:
             offset_cm=offset_cm,
             sensors_cm=sensors_cm,
             joints_rad=q[:, self._ctrl] if self.layout.joint_inputs else np.empty((len(q), 0)),
+            bias_input=self.layout.bias_input,
         )
 
     def _sensors_cm(self, idx: IntArray, q: FloatArray, hand: FloatArray) -> FloatArray:
@@ -552,6 +557,7 @@ class Lockstep:
             self.layout.joint_inputs,
             self.layout.offset_cap == "direction",
             None if self._noise is None else self._noise.rows(idx),
+            self.layout.bias_input,
         )
         bad = np.flatnonzero(status == RUN_NONFINITE)
         if len(bad):  # the first to fail in the step loop: fewest moves, then lowest trial

@@ -662,6 +662,7 @@ def _run_networks(
     s_dirs: FloatArray,
     s_radius: float,
     joint_inputs: bool,
+    bias: float,
     noisy: bool,
     noise_cm: FloatArray,
     missed: BoolArray,
@@ -673,7 +674,8 @@ def _run_networks(
     ``t``'s distances after ``m`` moves get ``noise_cm[t, m]``, clipped to [0, range], and
     read the range where ``missed[t, m]``, as ``TrialNoise.apply`` does; read as ``range_cm``
     minus their distance if ``proximity``, the layout reading of ``SensorLayout.encode``; then the
-    controlled joints' angles [rad] if ``joint_inputs``), the
+    controlled joints' angles [rad] if ``joint_inputs``; the last input is ``bias`` unless it
+    is NaN), the
     network's forward pass (inputs summed in order), the action rule of ``decode_actions``,
     the move and its check, with the sphere-box contact decided in closed form.
     """
@@ -688,6 +690,8 @@ def _run_networks(
     dq = np.empty(nc)
     x_offset = x[0:3]
     x_sensors = x[3:9]
+    if not np.isnan(bias):
+        x[n_in - 1] = bias
     for t in range(q.shape[0]):
         if moves[t] >= max_moves:
             status[t] = RUN_MAX_MOVES

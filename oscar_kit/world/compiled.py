@@ -368,6 +368,7 @@ class HandKernel(_Observer):
         joint_inputs: bool = False,
         cap_direction: bool = False,
         noise: TrialNoise | None = None,
+        bias_input: bool = False,
     ) -> tuple[IntArray, FloatArray]:
         """Run every trial to its end, trial *i* moved by network *i* (the fused loop).
 
@@ -381,7 +382,8 @@ class HandKernel(_Observer):
         inputs); ``cap_direction``: the offsets capped as a whole (``offset_cap="direction"``);
         ``noise``: the trials' sensor noise (row *i* trial *i*'s, :class:`TrialNoise
         <oscar_kit.world.layout.TrialNoise>`), applied to the distances before the reading,
-        bit for bit as the step loop applies it.
+        bit for bit as the step loop applies it; ``bias_input``: the networks' last input is
+        the constant :data:`~oscar_kit.controller.BIAS_INPUT`.
 
         Two things differ from the step loop's arithmetic, both within rounding:
 
@@ -396,10 +398,10 @@ class HandKernel(_Observer):
         Kinematics, the sensors, the move rule and the floor are the bit-exact functions of
         :meth:`move` and :meth:`observe`.
         """
-        from oscar_kit.controller import TARGET_CAP_CM
+        from oscar_kit.controller import BIAS_INPUT, TARGET_CAP_CM
 
         n = len(q)
-        n_in = 9 + (len(self.ctrl) if joint_inputs else 0)
+        n_in = 9 + (len(self.ctrl) if joint_inputs else 0) + int(bias_input)
         if np.ndim(w_in) != 3 or np.shape(w_in)[2] != n_in:
             raise InvalidArgument(
                 f"the fused loop runs networks of {n_in} inputs here, w_in (n, hidden, "
@@ -456,6 +458,7 @@ class HandKernel(_Observer):
             self.dirs,
             self.hand_radius_m,
             bool(joint_inputs),
+            float(BIAS_INPUT) if bias_input else np.nan,
             noise is not None,
             np.zeros((n, 1, 6)) if noise is None else np.ascontiguousarray(noise.noise_cm),
             np.zeros((n, 1, 6), np.bool_) if noise is None else np.ascontiguousarray(noise.missed),

@@ -29,7 +29,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.controller import OFFSET_CAPS, OffsetCap
+from oscar_kit.controller import BIAS_INPUT, OFFSET_CAPS, OffsetCap
 from oscar_kit.errors import InvalidArgument, UnknownName
 from oscar_kit.scene import Scene
 from oscar_kit.world.sensors import (
@@ -133,6 +133,9 @@ class SensorLayout:
             the sensors (*beyond the paper*).
         offset_cap: How the target offset is capped (:data:`~oscar_kit.controller.OffsetCap`):
             ``"components"``, the paper's, or ``"direction"`` (*beyond the paper*).
+        bias_input: The controllers also read a constant :data:`BIAS_INPUT`, their last input
+            (*beyond the paper*, whose networks have no bias: a clear sensor's reading is
+            their only constant, and it changes when an obstacle is seen).
     """
 
     name: str
@@ -144,6 +147,7 @@ class SensorLayout:
     reading: Reading = "distance"
     joint_inputs: bool = False
     offset_cap: OffsetCap = "components"
+    bias_input: bool = False
     _names: tuple[str, ...] = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -165,6 +169,8 @@ class SensorLayout:
             raise InvalidArgument(f"joint_inputs must be True or False, got {self.joint_inputs!r}")
         if self.offset_cap not in OFFSET_CAPS:
             raise UnknownName("offset cap", self.offset_cap, list(OFFSET_CAPS))
+        if not isinstance(self.bias_input, bool):
+            raise InvalidArgument(f"bias_input must be True or False, got {self.bias_input!r}")
         names: list[str] = []
         for site in self.sites:
             if site.body == "hand" and site.directions == WORLD_SIX and site.frame == "world":
@@ -186,9 +192,15 @@ class SensorLayout:
 
     @property
     def n_inputs(self) -> int:
-        """Network inputs under this layout: the 3 offset components, the sensors, then the
-        joint angles if :attr:`joint_inputs`."""
-        return 3 + self.n_sensors + self.n_joint_inputs
+        """Network inputs under this layout: the 3 offset components, the sensors, the joint
+        angles if :attr:`joint_inputs`, then the constant if :attr:`bias_input`."""
+        return 3 + self.n_sensors + self.n_joint_inputs + int(self.bias_input)
+
+    @property
+    def bias_column(self) -> int | None:
+        """The network input that is the constant :data:`BIAS_INPUT` (the last), or ``None``
+        without :attr:`bias_input`."""
+        return self.n_inputs - 1 if self.bias_input else None
 
     @property
     def sensor_columns(self) -> slice:
@@ -226,6 +238,7 @@ class SensorLayout:
             reading="distance",
             joint_inputs=False,
             offset_cap="components",
+            bias_input=False,
             sites=(replace(site, frame="world"),),
         )
         return site.frame if plain == PAPER_LAYOUT else None
@@ -234,7 +247,7 @@ class SensorLayout:
     def hand_six_frame(self) -> Frame | None:
         """:attr:`paper_sensor_frame` at any range: the six hand sensors the compiled
         hand-mode paths read (they take the range from the layout, and append the joint
-        angles themselves if :attr:`joint_inputs`)."""
+        angles and the constant themselves if :attr:`joint_inputs`, :attr:`bias_input`)."""
         return replace(self, range_m=PAPER_LAYOUT.range_m).paper_sensor_frame
 
     @property
@@ -259,11 +272,11 @@ class SensorLayout:
         return replace(self, noise_cm=0.0, dropout=0.0, seed=0)
 
     def range_sensors(self) -> SensorLayout:
-        """The same range sensors without the joint inputs and with the paper's offset cap
-        (what a sensor reader reads)."""
-        if not self.joint_inputs and self.offset_cap == "components":
+        """The same range sensors without the joint inputs and the constant, and with the
+        paper's offset cap (what a sensor reader reads)."""
+        if not self.joint_inputs and self.offset_cap == "components" and not self.bias_input:
             return self
-        return replace(self, joint_inputs=False, offset_cap="components")
+        return replace(self, joint_inputs=False, offset_cap="components", bias_input=False)
 
     def replace(self, **changes: Any) -> SensorLayout:
         """This layout with some settings changed (e.g. ``noise_cm=1.0, dropout=0.05``)."""
@@ -292,6 +305,7 @@ class SensorLayout:
             **({"reading": self.reading} if self.reading != "distance" else {}),
             **({"joint_inputs": True} if self.joint_inputs else {}),
             **({"offset_cap": self.offset_cap} if self.offset_cap != "components" else {}),
+            **({"bias_input": True} if self.bias_input else {}),
         }
 
     @classmethod
@@ -318,6 +332,7 @@ class SensorLayout:
                 data.get("reading", "distance"),
                 data.get("joint_inputs", False),
                 data.get("offset_cap", "components"),
+                data.get("bias_input", False),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidArgument(f"not a sensor layout: {exc}") from exc
@@ -396,6 +411,12 @@ CAMERA_DIRECTION_LAYOUT = PAPER_CAMERA_LAYOUT.replace(
     name="camera_direction", offset_cap="direction"
 )
 
+#: The paper's inputs and a constant input (``bias_input``; *beyond the paper*, whose networks
+#: have no bias; ``docs/recipes.md``), and ``paper_camera`` with it (the reflex's layout after
+#: a ``paper_bias`` primary).
+PAPER_BIAS_LAYOUT = PAPER_LAYOUT.replace(name="paper_bias", bias_input=True)
+CAMERA_BIAS_LAYOUT = PAPER_CAMERA_LAYOUT.replace(name="camera_bias", bias_input=True)
+
 #: The shipped layouts by name.
 LAYOUTS: dict[str, SensorLayout] = {
     "paper": PAPER_LAYOUT,
@@ -411,6 +432,8 @@ LAYOUTS: dict[str, SensorLayout] = {
     "camera_joints": CAMERA_JOINTS_LAYOUT,
     "paper_direction": PAPER_DIRECTION_LAYOUT,
     "camera_direction": CAMERA_DIRECTION_LAYOUT,
+    "paper_bias": PAPER_BIAS_LAYOUT,
+    "camera_bias": CAMERA_BIAS_LAYOUT,
 }
 
 
@@ -598,6 +621,7 @@ __all__ = [
     "ACROSS_FOUR",
     "ARM_CAMERA_LAYOUT",
     "ARM_LAYOUT",
+    "BIAS_INPUT",
     "LAYOUTS",
     "N_JOINT_INPUTS",
     "PAPER_20CM_LAYOUT",

@@ -270,6 +270,26 @@ def test_layout_reader_equals_layout_sensors(robot) -> None:
     assert World(robot, [ball]).layout_reader(ARM_LAYOUT) is None
 
 
+def test_restart_leaves_the_callers_arrays_alone(robot) -> None:
+    """A lock-step batch keeps its own copies of the starts, targets and scenes: restarting a
+    slot works on read-only arrays and changes none of the caller's."""
+    trials = protocol_batch(robot, seed=1).take(np.arange(4))
+    start_q, target, scene = (
+        np.array(trials.start_q[:2]),
+        np.array(trials.target[:2]),
+        np.array(trials.placement[:2]),
+    )
+    for a in (start_q, target, scene):
+        a.setflags(write=False)
+    kept = start_q.copy(), target.copy(), scene.copy()
+    ls = Lockstep(World(robot, ok.paper_scenes()), ok.ReachRules(), start_q, target, scene)
+    ls.step(np.ones(2, dtype=bool), np.zeros((2, 3)))  # both stop: their slots are free
+    ls.restart([0], trials.start_q[2:3], trials.target[2:3], trials.placement[2:3])
+    np.testing.assert_array_equal(ls.start_q[0], trials.start_q[2])
+    for a, b in zip((start_q, target, scene), kept, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_restarted_slots_equal(robot) -> None:
     """Lock-step trials restarted in ended slots (an env's reset) move as in numpy."""
     scenes = ok.paper_scenes()

@@ -195,7 +195,8 @@ class Lockstep:
         self._ctrl = self.mover.controlled
         robot = world.robot
         self._lower, self._upper = robot.lower[self._ctrl], robot.upper[self._ctrl]
-        self.start_q, self.target, self.scene = q0, target, sc
+        # Own copies: restart writes into them, and the caller's may be read-only.
+        self.start_q, self.target, self.scene = q0.copy(), target.copy(), sc.copy()
         self.outcome = np.full(n, CODE_MAX_MOVES, dtype=np.int64)
         self.moves = np.zeros(n, dtype=np.int64)
         self.final_q = q0.copy()

@@ -170,7 +170,7 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
 
 def observation_spaces(layout: SensorLayout | None = None) -> tuple[spaces.Box, spaces.Box]:
     """The observation and action spaces of one arm (see the module docstring); the
-    observation has 3 + the layout's sensors entries (9 for the paper's)."""
+    observation has the layout's ``n_inputs`` entries (9 for the paper's)."""
     layout = PAPER_LAYOUT if layout is None else layout
     n, j, b = layout.n_sensors, layout.n_joint_inputs, int(layout.bias_input)
     low = np.array(

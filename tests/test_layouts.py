@@ -347,105 +347,92 @@ def test_proximity_on_every_back_end(robot, mode) -> None:
     assert not np.array_equal(other.final_q, serial.final_q)
 
 
-@pytest.mark.parametrize("mode", ["hand", "full_arm"])
-def test_joint_inputs_on_every_back_end(robot, mode) -> None:
-    """``paper_joints``: the controllers read the controlled joints' angles after the six
-    sensors; the step loops agree bit for bit, the compiled ones to rounding, networks that
-    ignore the angles move as the paper's 9-input ones, and the angles change what others do."""
+def _extra_inputs_on_every_back_end(robot, mode, layout, extra_weights, extra_inputs) -> None:
+    """A layout that adds inputs after the six sensors: the trials see the paper's 9 inputs,
+    then ``extra_inputs(trials)``; the step loops agree bit for bit, the compiled ones to
+    rounding; networks whose extra weights are 0 move as the paper's 9-input ones, and
+    ``extra_weights`` (n, 16, k) change what they do."""
     from oscar_kit.bench.workloads import moving_networks, protocol_batch
     from oscar_kit.reach.engine import Lockstep
 
-    layout = get_layout("paper_joints")
-    assert (layout.n_inputs, layout.n_sensors, layout.sensor_columns) == (12, 6, slice(3, 9))
-    assert get_layout(layout.to_dict()) == layout and "joint_inputs" not in PAPER_LAYOUT.to_dict()
     trials = protocol_batch(robot, seed=0).take(np.arange(0, 587, 5))
     rules = ReachRules(mode=mode, sensors=layout)
     world = World(robot, ok.paper_scenes())
     seen = Lockstep(world, rules, trials.start_q, trials.target, trials.placement).inputs()
-    np.testing.assert_array_equal(seen.vector[:, 9:], trials.start_q[:, :3])
+    np.testing.assert_array_equal(seen.vector[:, 9:], extra_inputs(trials))
     paper = Lockstep(
         world, ReachRules(mode=mode), trials.start_q, trials.target, trials.placement
     ).inputs()
     np.testing.assert_array_equal(seen.vector[:, :9], paper.vector)
 
     w9, w_out = moving_networks(np.random.default_rng(3), len(trials))
-    joints = np.random.default_rng(4).normal(0.0, 1.0, size=(len(trials), 16, 3))
-    w_in = np.concatenate([w9, joints], axis=2)
-    serial = _on_every_back_end(robot, w_in, w_out, trials, rules)
-    blind = np.concatenate([w9, np.zeros_like(joints)], axis=2)
+    extra = extra_weights(len(trials))
+    serial = _on_every_back_end(robot, np.concatenate([w9, extra], axis=2), w_out, trials, rules)
+    blind = np.concatenate([w9, np.zeros_like(extra)], axis=2)
     nine = BatchedBackend(robot).run(w9, w_out, trials, ReachRules(mode=mode))
     assert len(equal_to_rounding(BatchedBackend(robot).run(blind, w_out, trials, rules), nine)) == 0
     assert not np.array_equal(serial.final_q, nine.final_q)
-    with pytest.raises(ok.OscarError, match="12"):
+    with pytest.raises(ok.OscarError, match=str(layout.n_inputs)):
         BatchedBackend(robot).run(w9, w_out, trials, rules)
 
 
-def test_joint_inputs_in_the_one_arm_api_and_the_env(robot) -> None:
+@pytest.mark.parametrize("mode", ["hand", "full_arm"])
+def test_joint_inputs_on_every_back_end(robot, mode) -> None:
+    """``paper_joints``: the controllers read the controlled joints' angles after the six
+    sensors, on every back-end."""
+    layout = get_layout("paper_joints")
+    assert (layout.n_inputs, layout.n_sensors, layout.sensor_columns) == (12, 6, slice(3, 9))
+    assert get_layout(layout.to_dict()) == layout and "joint_inputs" not in PAPER_LAYOUT.to_dict()
+    _extra_inputs_on_every_back_end(
+        robot,
+        mode,
+        layout,
+        lambda n: np.random.default_rng(4).normal(0.0, 1.0, size=(n, 16, 3)),
+        lambda trials: trials.start_q[:, :3],
+    )
+
+
+@pytest.mark.parametrize("layout", ["paper_joints", "paper_bias"])
+def test_extra_inputs_in_the_one_arm_api_and_the_env(robot, layout) -> None:
+    """The one-arm API and the env read a layout's extra inputs after the paper's 9: the
+    controlled joints' angles, or the constant 10."""
     from oscar_kit.env import OscarReachEnv
 
-    rules = ReachRules(sensors="paper_joints")
+    rules = ReachRules(sensors=layout)
+    n = get_layout(layout).n_inputs
     task = ok.ReachTask(robot, ok.paper_scene(0), rules=rules)
     q = robot.neutral()
     q[:3] = (0.3, -0.4, 0.5)
     obs = task.observe(q, np.array([0.5, 0.1, 0.4]), 0)
-    assert obs.vector.shape == (12,)
-    np.testing.assert_array_equal(obs.vector[9:], q[:3])
+    assert obs.vector.shape == (n,)
+    np.testing.assert_array_equal(obs.vector[9:], q[:3] if n == 12 else [10.0])
     plain = ok.ReachTask(robot, ok.paper_scene(0)).observe(q, np.array([0.5, 0.1, 0.4]), 0)
     np.testing.assert_array_equal(obs.vector[:9], plain.vector)
     env = OscarReachEnv(rules=rules, robot=robot)
     seen, _ = env.reset(seed=2)
-    assert env.observation_space.shape == (12,) and env.observation_space.contains(seen)
-    np.testing.assert_allclose(seen[9:], env._q[:3], atol=1e-6)
+    assert env.observation_space.shape == (n,) and env.observation_space.contains(seen)
+    np.testing.assert_allclose(seen[9:], env._q[:3] if n == 12 else [10.0], atol=1e-6)
+    with pytest.raises(ok.OscarError, match="bias_input"):
+        PAPER_LAYOUT.replace(bias_input=1)
 
 
 @pytest.mark.parametrize("mode", ["hand", "full_arm"])
 def test_a_bias_input_on_every_back_end(robot, mode) -> None:
-    """``paper_bias``: the controllers read a constant 10 after the six sensors; the step
-    loops agree bit for bit, the compiled ones to rounding; a network whose constant weights
-    are 0 moves as the paper's 9-input one, and other weights change what it does."""
-    from oscar_kit.bench.workloads import moving_networks, protocol_batch
+    """``paper_bias``: the controllers read a constant 10 after the six sensors, on every
+    back-end."""
     from oscar_kit.controller import BIAS_INPUT
-    from oscar_kit.reach.engine import Lockstep
 
     layout = get_layout("paper_bias")
     assert (layout.n_inputs, layout.n_sensors, layout.bias_column) == (10, 6, 9)
     assert get_layout(layout.to_dict()) == layout and "bias_input" not in PAPER_LAYOUT.to_dict()
-    trials = protocol_batch(robot, seed=0).take(np.arange(0, 587, 5))
-    rules = ReachRules(mode=mode, sensors=layout)
-    world = World(robot, ok.paper_scenes())
-    seen = Lockstep(world, rules, trials.start_q, trials.target, trials.placement).inputs()
-    np.testing.assert_array_equal(seen.vector[:, 9], np.full(len(trials), BIAS_INPUT))
-    paper = Lockstep(
-        world, ReachRules(mode=mode), trials.start_q, trials.target, trials.placement
-    ).inputs()
-    np.testing.assert_array_equal(seen.vector[:, :9], paper.vector)
+    _extra_inputs_on_every_back_end(
+        robot,
+        mode,
+        layout,
+        lambda n: np.random.default_rng(4).normal(0.0, 0.3, size=(n, 16, 1)),
+        lambda trials: np.full((len(trials), 1), BIAS_INPUT),
+    )
 
-    w9, w_out = moving_networks(np.random.default_rng(3), len(trials))
-    bias = np.random.default_rng(4).normal(0.0, 0.3, size=(len(trials), 16, 1))
-    serial = _on_every_back_end(robot, np.concatenate([w9, bias], axis=2), w_out, trials, rules)
-    blind = np.concatenate([w9, np.zeros_like(bias)], axis=2)
-    nine = BatchedBackend(robot).run(w9, w_out, trials, ReachRules(mode=mode))
-    assert len(equal_to_rounding(BatchedBackend(robot).run(blind, w_out, trials, rules), nine)) == 0
-    assert not np.array_equal(serial.final_q, nine.final_q)
-    with pytest.raises(ok.OscarError, match="10"):
-        BatchedBackend(robot).run(w9, w_out, trials, rules)
-
-
-def test_a_bias_input_in_the_one_arm_api_and_the_env(robot) -> None:
-    from oscar_kit.env import OscarReachEnv
-
-    rules = ReachRules(sensors="paper_bias")
-    task = ok.ReachTask(robot, ok.paper_scene(0), rules=rules)
-    q = robot.neutral()
-    q[:3] = (0.3, -0.4, 0.5)
-    obs = task.observe(q, np.array([0.5, 0.1, 0.4]), 0)
-    assert obs.vector.shape == (10,) and obs.vector[9] == 10.0
-    plain = ok.ReachTask(robot, ok.paper_scene(0)).observe(q, np.array([0.5, 0.1, 0.4]), 0)
-    np.testing.assert_array_equal(obs.vector[:9], plain.vector)
-    env = OscarReachEnv(rules=rules, robot=robot)
-    seen, _ = env.reset(seed=2)
-    assert env.observation_space.shape == (10,) and env.observation_space.contains(seen)
-    assert seen[9] == 10.0
     with pytest.raises(ok.OscarError, match="bias_input"):
         PAPER_LAYOUT.replace(bias_input=1)
 

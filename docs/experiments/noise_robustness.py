@@ -11,7 +11,9 @@ layout (seeded, so every network meets the same noise on the same trial), on:
 * the test protocol (the 50 test targets, 587 trials), which only reports.
 
 Run: ``python docs/experiments/noise_robustness.py --networks "LABEL=FOLDER" [--networks ...]``
-(batched; about 10 s a network on one core). Prints one JSON object: per group, each
+(batched; about 10 s a network on one core). ``--noise-cm X`` and ``--dropout P`` change the
+noise (default 1 cm and 0.05, the whole-arm table's), e.g. to tell the Gaussian part from the
+dropout. Prints one JSON object: per group, each
 network's ``[% within 10 cm, % collisions, mean final distance cm]`` per protocol and noise,
 and their mean and standard deviation.
 """
@@ -29,14 +31,16 @@ from oscar_kit.evaluation import validation_targets
 from oscar_kit.rollout.evaluate import evaluate_networks
 
 
-def run(net: ok.ControllerNetwork, robot: ok.Oscar6) -> dict[str, list[float]]:
+def run(
+    net: ok.ControllerNetwork, robot: ok.Oscar6, noise: dict[str, float] = NOISE
+) -> dict[str, list[float]]:
     """One network's numbers: ``{"validation"|"test" + ", noisy"?: [within, collisions,
-    mean distance]}``."""
+    mean distance]}``, noisy under ``noise`` (``SensorLayout`` settings)."""
     out = {}
     for protocol, targets in (("validation", validation_targets()), ("test", None)):
         for noisy in (False, True):
             clean = net.rules.sensors.without_noise()
-            layout = clean.replace(**NOISE) if noisy else clean
+            layout = clean.replace(**noise) if noisy else clean
             rules = net.rules.replace(sensors=layout)
             report = evaluate_networks(net, robot=robot, targets=targets, rules=rules)
             out[protocol + (", noisy" if noisy else "")] = [
@@ -49,19 +53,22 @@ def run(net: ok.ControllerNetwork, robot: ok.Oscar6) -> dict[str, list[float]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--noise-cm", type=float, default=NOISE["noise_cm"], metavar="CM")
+    parser.add_argument("--dropout", type=float, default=NOISE["dropout"], metavar="P")
     groups = network_groups(parser)
-    parser.parse_args()
+    args = parser.parse_args()
+    noise = {**NOISE, "noise_cm": args.noise_cm, "dropout": args.dropout}
     robot = ok.Oscar6()
     table: dict[str, object] = {}
     for label, paths in groups.items():
-        runs = [run(ok.ControllerNetwork.load(p), robot) for p in paths]
+        runs = [run(ok.ControllerNetwork.load(p), robot, noise) for p in paths]
         summary = {}
         for key in runs[0]:
             values = np.array([r[key] for r in runs])
             std = values.std(axis=0, ddof=1) if len(runs) > 1 else np.zeros(3)
             summary[key] = {"mean": values.mean(axis=0).tolist(), "std": std.tolist()}
         table[label] = {"networks": [str(p) for p in paths], "runs": runs, "summary": summary}
-    print(json.dumps(table, indent=1))
+    print(json.dumps({"noise": noise, **table}, indent=1))
 
 
 if __name__ == "__main__":

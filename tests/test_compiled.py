@@ -53,21 +53,30 @@ def test_fused_loop_equals_the_step_loop_to_rounding(
     check_protocol_corpus(robot, numpy_path, fused, "hand", joint_limits, _equal_to_rounding)
 
 
-@pytest.mark.parametrize("sensors", ["paper", "paper_camera", "camera_proximity"])
-def test_fused_loop_reads_noisy_sensors_as_the_step_loop(robot, backends, fused, sensors) -> None:
+@pytest.mark.parametrize(
+    ("sensors", "when_clear"),
+    [("paper", True), ("paper_camera", True), ("camera_proximity", True), ("paper_camera", False)],
+)
+def test_fused_loop_reads_noisy_sensors_as_the_step_loop(
+    robot, backends, fused, sensors, when_clear
+) -> None:
     """Sensor noise and dropout on the fused loop: each trial's own noise, applied to the
-    distances before the reading, as the numpy step loop applies it (equal to rounding); and
-    the noise changes what the networks do."""
+    distances before the reading (on clear ones too, or not: ``noise_when_clear``), as the
+    numpy step loop applies it (equal to rounding); and the noise changes what the networks
+    do."""
     numpy_path, _ = backends
     trials = protocol_batch(robot, seed=0)
     w_in, w_out = moving_networks(np.random.default_rng(9), len(trials))
-    layout = ok.world.layout.get_layout(sensors).replace(noise_cm=2.0, dropout=0.1, seed=3)
+    layout = ok.world.layout.get_layout(sensors).replace(
+        noise_cm=2.0, dropout=0.1, seed=3, noise_when_clear=when_clear
+    )
     rules = ReachRules(mode="hand", sensors=layout)
     want = numpy_path.run(w_in, w_out, trials, rules)
     assert len(_equal_to_rounding(fused.run(w_in, w_out, trials, rules), want)) == 0
     clean = fused.run(w_in, w_out, trials, rules.replace(sensors=layout.without_noise()))
     moved = np.any(np.abs(clean.final_q - want.final_q) > 1e-6, axis=1)
-    assert moved.sum() > len(trials) // 4, moved.sum()
+    # Noise on what is seen only moves fewer trials: those that come near a box or the floor.
+    assert moved.sum() > len(trials) // (4 if when_clear else 10), moved.sum()
 
 
 @pytest.mark.parametrize(

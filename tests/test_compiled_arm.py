@@ -208,6 +208,11 @@ def test_sensor_layouts_other_than_the_papers(robot, backends, fused) -> None:
     assert want.counts()["collision"] > 0
     _identical(compiled.run(w_in, w_out, trials, rules), want)
     assert len(equal_to_rounding(fused.run(w_in, w_out, trials, rules), want)) == 0
+    returns = rules.replace(sensors=noisy.replace(noise_when_clear=False))
+    only = numpy_path.run(w_in, w_out, trials, returns)
+    assert not np.array_equal(only.final_q, want.final_q)
+    _identical(compiled.run(w_in, w_out, trials, returns), only)
+    assert len(equal_to_rounding(fused.run(w_in, w_out, trials, returns), only)) == 0
     world = compiled.world
     ls = Lockstep(world, rules, trials.start_q[:3], trials.target[:3], trials.placement[:3])
     assert isinstance(ls.kernel, ArmKernel)

@@ -242,6 +242,18 @@ def test_trial_noise_is_each_trials_own_and_bounded() -> None:
     want = np.where(missed, 10.0, np.minimum(np.maximum(clean + noise, 0.0), 10.0))
     np.testing.assert_array_equal(read, want)
     assert np.all((read >= 0.0) & (read <= 10.0))
+    # Noise on what is seen only: a clear reading stays exactly the range; the rest as before.
+    returns = layout.replace(noise_when_clear=False)
+    only = TrialNoise.draw(returns, keys, 5)
+    np.testing.assert_array_equal(only.noise_cm, both.noise_cm)  # the same draws
+    read = only.apply(returns, clean, rows, moves)
+    np.testing.assert_array_equal(read, np.where(clean == 10.0, 10.0, want))
+    assert only.rows(np.array([1])).when_clear is False
+    assert returns.without_noise() == layout.without_noise() == PAPER_LAYOUT
+    assert SensorLayout.from_dict(returns.to_dict()) == returns
+    assert "noise_when_clear" not in layout.to_dict()
+    with pytest.raises(ok.OscarError, match="noise_when_clear must be True or False"):
+        layout.replace(noise_when_clear=0)
 
 
 def test_evolving_with_the_arm_layout(robot, tmp_path) -> None:

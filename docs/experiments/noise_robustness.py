@@ -13,7 +13,8 @@ layout (seeded, so every network meets the same noise on the same trial), on:
 Run: ``python docs/experiments/noise_robustness.py --networks "LABEL=FOLDER" [--networks ...]``
 (batched; about 10 s a network on one core). ``--noise-cm X`` and ``--dropout P`` change the
 noise (default 1 cm and 0.05, the whole-arm table's), e.g. to tell the Gaussian part from the
-dropout. Prints one JSON object: per group, each
+dropout; ``--clear-exact`` puts the noise on what is seen only (a clear sensor reads
+exactly the range, the layout's ``noise_when_clear=False``). Prints one JSON object: per group, each
 network's ``[% within 10 cm, % collisions, mean final distance cm]`` per protocol and noise,
 and their mean and standard deviation.
 """
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 import numpy as np
 from whole_arm_table import NOISE, network_groups  # the same noise and groups as that table
@@ -32,7 +34,7 @@ from oscar_kit.rollout.evaluate import evaluate_networks
 
 
 def run(
-    net: ok.ControllerNetwork, robot: ok.Oscar6, noise: dict[str, float] = NOISE
+    net: ok.ControllerNetwork, robot: ok.Oscar6, noise: dict[str, Any] = NOISE
 ) -> dict[str, list[float]]:
     """One network's numbers: ``{"validation"|"test" + ", noisy"?: [within, collisions,
     mean distance]}``, noisy under ``noise`` (``SensorLayout`` settings)."""
@@ -55,9 +57,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--noise-cm", type=float, default=NOISE["noise_cm"], metavar="CM")
     parser.add_argument("--dropout", type=float, default=NOISE["dropout"], metavar="P")
+    parser.add_argument(
+        "--clear-exact",
+        action="store_true",
+        help="noise on what is seen only: a clear sensor reads exactly the range",
+    )
     groups = network_groups(parser)
     args = parser.parse_args()
     noise = {**NOISE, "noise_cm": args.noise_cm, "dropout": args.dropout}
+    if args.clear_exact:
+        noise["noise_when_clear"] = False
     robot = ok.Oscar6()
     table: dict[str, object] = {}
     for label, paths in groups.items():

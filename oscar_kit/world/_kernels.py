@@ -666,13 +666,15 @@ def _run_networks(
     noisy: bool,
     noise_cm: FloatArray,
     missed: BoolArray,
+    noise_when_clear: bool,
 ) -> None:
     """Run trials ``todo`` to their ends with their networks; ``status`` gets each end.
 
     Per trial and move: observe (the sensors along world axes, or with ``body_frame`` along
     ``s_dirs`` in the hand's frame from a sphere of ``s_radius`` [m]; if ``noisy``, trial
     ``t``'s distances after ``m`` moves get ``noise_cm[t, m]``, clipped to [0, range], and
-    read the range where ``missed[t, m]``, as ``TrialNoise.apply`` does; read as ``range_cm``
+    read the range where ``missed[t, m]``, and a clear distance (the range) stays clear
+    unless ``noise_when_clear``, as ``TrialNoise.apply`` does; read as ``range_cm``
     minus their distance if ``proximity``, the layout reading of ``SensorLayout.encode``; then the
     controlled joints' angles [rad] if ``joint_inputs``; the last input is ``bias`` unless it
     is NaN), the
@@ -747,7 +749,7 @@ def _run_networks(
                 for d in range(6):
                     if missed[t, m, d]:
                         x_sensors[d] = range_cm
-                    else:
+                    elif noise_when_clear or x_sensors[d] < range_cm:
                         x_sensors[d] = min(max(x_sensors[d] + noise_cm[t, m, d], 0.0), range_cm)
             if proximity:
                 for d in range(6):

@@ -462,6 +462,7 @@ class HandKernel(_Observer):
             noise is not None,
             np.zeros((n, 1, 6)) if noise is None else np.ascontiguousarray(noise.noise_cm),
             np.zeros((n, 1, 6), np.bool_) if noise is None else np.ascontiguousarray(noise.missed),
+            True if noise is None else bool(noise.when_clear),
         )
         return status, outputs
 

@@ -119,6 +119,11 @@ class SensorLayout:
         noise_cm: Standard deviation of Gaussian noise added to each reading [cm] (0: none);
             readings stay within [0, range].
         dropout: Probability that a reading is missed (it then reads the range).
+        noise_when_clear: Whether a sensor that sees nothing gets the noise too (``True``,
+            the default: every reading does, so half the clear readings fall below the range
+            by the noise's size). ``False``: a clear sensor reads exactly the range, as a
+            ranging sensor that reports "no return" does, and only the distances of what is
+            seen are noisy (dropout still applies to every reading).
         seed: Seed of the noise; each trial draws from its own stream, keyed on this seed and
             the trial (its start, target and scene), so a trial's noise does not depend on the
             batch it runs in.
@@ -148,6 +153,7 @@ class SensorLayout:
     joint_inputs: bool = False
     offset_cap: OffsetCap = "components"
     bias_input: bool = False
+    noise_when_clear: bool = True
     _names: tuple[str, ...] = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -171,6 +177,10 @@ class SensorLayout:
             raise UnknownName("offset cap", self.offset_cap, list(OFFSET_CAPS))
         if not isinstance(self.bias_input, bool):
             raise InvalidArgument(f"bias_input must be True or False, got {self.bias_input!r}")
+        if not isinstance(self.noise_when_clear, bool):
+            raise InvalidArgument(
+                f"noise_when_clear must be True or False, got {self.noise_when_clear!r}"
+            )
         names: list[str] = []
         for site in self.sites:
             if site.body == "hand" and site.directions == WORLD_SIX and site.frame == "world":
@@ -269,7 +279,7 @@ class SensorLayout:
 
     def without_noise(self) -> SensorLayout:
         """The same sensors, noise-free."""
-        return replace(self, noise_cm=0.0, dropout=0.0, seed=0)
+        return replace(self, noise_cm=0.0, dropout=0.0, seed=0, noise_when_clear=True)
 
     def range_sensors(self) -> SensorLayout:
         """The same range sensors without the joint inputs and the constant, and with the
@@ -306,6 +316,7 @@ class SensorLayout:
             **({"joint_inputs": True} if self.joint_inputs else {}),
             **({"offset_cap": self.offset_cap} if self.offset_cap != "components" else {}),
             **({"bias_input": True} if self.bias_input else {}),
+            **({"noise_when_clear": False} if not self.noise_when_clear else {}),
         }
 
     @classmethod
@@ -333,6 +344,7 @@ class SensorLayout:
                 data.get("joint_inputs", False),
                 data.get("offset_cap", "components"),
                 data.get("bias_input", False),
+                data.get("noise_when_clear", True),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidArgument(f"not a sensor layout: {exc}") from exc
@@ -576,10 +588,13 @@ class TrialNoise:
     Attributes:
         noise_cm: Gaussian noise of every reading [cm], (B, reads, S).
         missed: Which readings are missed, (B, reads, S).
+        when_clear: Whether a clear reading (the range) gets its noise too (the layout's
+            ``noise_when_clear``).
     """
 
     noise_cm: FloatArray
     missed: npt.NDArray[np.bool_]
+    when_clear: bool = True
 
     @classmethod
     def draw(cls, layout: SensorLayout, keys: Sequence[Sequence[int]], reads: int) -> TrialNoise:
@@ -596,11 +611,11 @@ class TrialNoise:
                 noise[i] = rng.normal(0.0, layout.noise_cm, size=(reads, width))
             if layout.dropout:
                 missed[i] = rng.random((reads, width)) < layout.dropout
-        return cls(noise, missed)
+        return cls(noise, missed, layout.noise_when_clear)
 
     def rows(self, rows: IntArray) -> TrialNoise:
         """The noise of the trials ``rows`` (copies)."""
-        return TrialNoise(self.noise_cm[rows], self.missed[rows])
+        return TrialNoise(self.noise_cm[rows], self.missed[rows], self.when_clear)
 
     def renew(self, rows: IntArray, other: TrialNoise) -> None:
         """Give the trials in ``rows`` the noise of ``other`` (new trials in those slots)."""
@@ -611,9 +626,12 @@ class TrialNoise:
         self, layout: SensorLayout, readings_cm: FloatArray, rows: IntArray, moves: IntArray
     ) -> FloatArray:
         """Readings [cm] (n, S) of trials ``rows`` after ``moves`` moves, with their noise
-        (clipped to [0, range]) and dropouts (the range)."""
+        (clipped to [0, range]; not on clear readings unless :attr:`when_clear`) and dropouts
+        (the range)."""
         at = (np.asarray(rows), np.asarray(moves))
         noisy = np.clip(readings_cm + self.noise_cm[at], 0.0, layout.range_cm)
+        if not self.when_clear:
+            noisy = np.where(readings_cm >= layout.range_cm, layout.range_cm, noisy)
         return np.where(self.missed[at], layout.range_cm, noisy)
 
 

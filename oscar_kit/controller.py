@@ -71,18 +71,20 @@ def camera_offsets_m(offset_world_m: FloatArray, camera_rotation: FloatArray) ->
     return np.matmul(np.asarray(offset_world_m)[:, None, :], column_major)[:, 0, :]
 
 
-def capped_offsets_cm(offset_m: FloatArray, cap: OffsetCap = "components") -> FloatArray:
-    """Offsets (..., 3) [m] as the visual input [cm]: each component capped to ±10 cm (the
-    paper's), or under ``cap="direction"`` each offset scaled until its largest component is
-    ±10 cm, where it is longer (:data:`OffsetCap`)."""
+def capped_offsets_cm(
+    offset_m: FloatArray, cap: OffsetCap = "components", cap_cm: float = TARGET_CAP_CM
+) -> FloatArray:
+    """Offsets (..., 3) [m] as the visual input [cm]: each component capped to ±``cap_cm``
+    (the paper's 10 cm), or under ``cap="direction"`` each offset scaled until its largest
+    component is ±``cap_cm``, where it is longer (:data:`OffsetCap`)."""
     v = np.asarray(offset_m, dtype=np.float64) * 100.0
     if cap == "components":
-        return np.clip(v, -TARGET_CAP_CM, TARGET_CAP_CM)
+        return np.clip(v, -cap_cm, cap_cm)
     if cap != "direction":
         raise InvalidArgument(f"cap must be one of {list(OFFSET_CAPS)}, got {cap!r}")
     big = np.max(np.abs(v), axis=-1, keepdims=True)
-    scale = TARGET_CAP_CM / np.where(big > TARGET_CAP_CM, big, TARGET_CAP_CM)
-    return np.where(big > TARGET_CAP_CM, v * scale, v)
+    scale = cap_cm / np.where(big > cap_cm, big, cap_cm)
+    return np.where(big > cap_cm, v * scale, v)
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,6 +106,8 @@ class Observation:
             ``offset_cap``; :data:`OffsetCap`).
         bias_input: Whether the networks also read the constant :data:`BIAS_INPUT`, last (the
             task's sensor layout's ``bias_input``).
+        offset_cap_cm: The cap of :attr:`offset_cm` [cm] (the task's sensor layout's
+            ``offset_cap_cm``; the paper's 10 cm).
     """
 
     q: FloatArray
@@ -115,6 +119,7 @@ class Observation:
     joints_rad: FloatArray = field(default_factory=lambda: np.empty(0))
     offset_cap: OffsetCap = "components"
     bias_input: bool = False
+    offset_cap_cm: float = TARGET_CAP_CM
 
     @property
     def offset_camera_m(self) -> FloatArray:
@@ -124,8 +129,9 @@ class Observation:
     @property
     def offset_cm(self) -> FloatArray:
         """Target − hand in the camera frame [cm], each component capped to ±10 cm (the
-        paper's visual input), or scaled as a whole under ``offset_cap="direction"``."""
-        return capped_offsets_cm(self.offset_camera_m, self.offset_cap)
+        paper's visual input; ±``offset_cap_cm``), or scaled as a whole under
+        ``offset_cap="direction"``."""
+        return capped_offsets_cm(self.offset_camera_m, self.offset_cap, self.offset_cap_cm)
 
     @property
     def vector(self) -> FloatArray:

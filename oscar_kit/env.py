@@ -33,7 +33,7 @@ import numpy.typing as npt
 from gymnasium import spaces
 
 from oscar_kit.collision import Mode
-from oscar_kit.controller import BIAS_INPUT, TARGET_CAP_CM, decode_action
+from oscar_kit.controller import BIAS_INPUT, decode_action
 from oscar_kit.errors import InvalidArgument, InvalidPlacement, InvalidTarget, check_choice
 from oscar_kit.reach.engine import Lockstep
 from oscar_kit.reach.results import row_distances
@@ -174,10 +174,10 @@ def observation_spaces(layout: SensorLayout | None = None) -> tuple[spaces.Box, 
     layout = PAPER_LAYOUT if layout is None else layout
     n, j, b = layout.n_sensors, layout.n_joint_inputs, int(layout.bias_input)
     low = np.array(
-        [-TARGET_CAP_CM] * 3 + [0.0] * n + [-np.pi] * j + [BIAS_INPUT] * b, dtype=np.float32
+        [-layout.offset_cap_cm] * 3 + [0.0] * n + [-np.pi] * j + [BIAS_INPUT] * b, dtype=np.float32
     )
     high = np.array(
-        [TARGET_CAP_CM] * 3 + [layout.range_cm] * n + [np.pi] * j + [BIAS_INPUT] * b,
+        [layout.offset_cap_cm] * 3 + [layout.range_cm] * n + [np.pi] * j + [BIAS_INPUT] * b,
         dtype=np.float32,
     )
     actions = spaces.Box(

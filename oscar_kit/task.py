@@ -168,6 +168,7 @@ class ReachTask:
             joints,
             self.rules.sensors.offset_cap,
             self.rules.sensors.bias_input,
+            self.rules.sensors.offset_cap_cm,
         )
 
     def apply(self, q: FloatArray, dq: FloatArray) -> FloatArray:
@@ -266,6 +267,7 @@ class ReachTask:
                 seen.joints_rad[0].copy(),
                 self.rules.sensors.offset_cap,
                 self.rules.sensors.bias_input,
+                self.rules.sensors.offset_cap_cm,
             )
             action = validate_action(act(obs), n_ctrl, self.step_limit_rad)
             if action.stop:

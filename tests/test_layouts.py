@@ -465,20 +465,42 @@ def test_the_direction_cap_keeps_the_offsets_direction() -> None:
         capped_offsets_cm(offsets_m, "radial")  # type: ignore[arg-type]
     with pytest.raises(ok.errors.UnknownName, match="offset cap"):
         PAPER_LAYOUT.replace(offset_cap="radial")
+    # Another cap: the same rules at 30 cm (closed forms).
+    np.testing.assert_allclose(
+        capped_offsets_cm(offsets_m, "components", 30.0),
+        [[30, 30, -30], [5, -2, 8], [0, -30, 10]],
+        rtol=1e-14,
+    )
+    np.testing.assert_allclose(
+        capped_offsets_cm(offsets_m, "direction", 30.0),
+        [[30.0, 90 / 14, -180 / 14], [5.0, -2.0, 8.0], [0.0, -30.0, 10.0]],
+        rtol=1e-14,
+    )
+    for bad in (0.0, -5.0, float("nan"), True, "30"):
+        with pytest.raises(ok.OscarError, match="offset_cap_cm must be a number > 0"):
+            PAPER_LAYOUT.replace(offset_cap_cm=bad)
 
 
 @pytest.mark.parametrize("mode", ["hand", "full_arm"])
-def test_the_direction_cap_on_every_back_end(robot, mode) -> None:
-    """``paper_direction``: the offset inputs are the capped offset scaled as a whole, in every
-    back-end, the one-arm API and the env; the compiled loops read it (hand mode: the fused
-    loop), and it changes what the networks do."""
+@pytest.mark.parametrize("name", ["paper_direction", "paper_cap30"])
+def test_the_offset_caps_on_every_back_end(robot, mode, name) -> None:
+    """``paper_direction``: the offset inputs are the capped offset scaled as a whole;
+    ``paper_cap30``: each component capped at 30 cm instead of 10. In every back-end, the
+    one-arm API and the env; the compiled loops read them (hand mode: the fused loop), and
+    they change what the networks do."""
     from oscar_kit.bench.workloads import moving_networks, protocol_batch
     from oscar_kit.controller import camera_offsets_m, capped_offsets_cm
     from oscar_kit.env import OscarReachEnv
     from oscar_kit.reach.engine import Lockstep
 
-    layout = get_layout("paper_direction")
-    assert get_layout(layout.to_dict()) == layout and "offset_cap" not in PAPER_LAYOUT.to_dict()
+    layout = get_layout(name)
+    cap, cap_cm = layout.offset_cap, layout.offset_cap_cm
+    assert (cap, cap_cm) == (
+        ("direction", 10.0) if name == "paper_direction" else ("components", 30.0)
+    )
+    assert get_layout(layout.to_dict()) == layout
+    assert "offset_cap" not in PAPER_LAYOUT.to_dict()
+    assert "offset_cap_cm" not in PAPER_LAYOUT.to_dict()
     assert layout.n_inputs == 9 and layout.hand_six_frame == "world"
     trials = protocol_batch(robot, seed=0).take(np.arange(0, 587, 5))
     rules = ReachRules(mode=mode, sensors=layout)
@@ -486,7 +508,7 @@ def test_the_direction_cap_on_every_back_end(robot, mode) -> None:
         w = World(robot, ok.paper_scenes(), kernel=kernel)
         seen = Lockstep(w, rules, trials.start_q, trials.target, trials.placement).inputs()
         raw = camera_offsets_m(seen.target - seen.hand, seen.camera_rotation)
-        np.testing.assert_array_equal(seen.vector[:, :3], capped_offsets_cm(raw, "direction"))
+        np.testing.assert_array_equal(seen.vector[:, :3], capped_offsets_cm(raw, cap, cap_cm))
         paper = Lockstep(
             w, ReachRules(mode=mode), trials.start_q, trials.target, trials.placement
         ).inputs()
@@ -501,9 +523,11 @@ def test_the_direction_cap_on_every_back_end(robot, mode) -> None:
 
     task = ok.ReachTask(robot, ok.paper_scene(0), rules=rules)
     obs = task.observe(robot.neutral(), np.array([0.9, 0.3, 0.4]), 0)
-    assert obs.offset_cap == "direction" and float(np.max(np.abs(obs.vector[:3]))) == 10.0
+    assert (obs.offset_cap, obs.offset_cap_cm) == (cap, cap_cm)
+    assert float(np.max(np.abs(obs.offset_camera_m))) * 100.0 > cap_cm
+    assert float(np.max(np.abs(obs.vector[:3]))) == cap_cm
     np.testing.assert_array_equal(
-        obs.vector[:3], capped_offsets_cm(obs.offset_camera_m[None], "direction")[0]
+        obs.vector[:3], capped_offsets_cm(obs.offset_camera_m[None], cap, cap_cm)[0]
     )
     env = OscarReachEnv(rules=rules, robot=robot)
     x, _ = env.reset(seed=2)
@@ -534,6 +558,8 @@ def test_the_hand_kernel_reads_the_paper_sensors_in_either_frame(robot) -> None:
         "camera_direction": "body",
         "paper_bias": "world",
         "camera_bias": "body",
+        "paper_cap30": "world",
+        "camera_cap30": "body",
     }
     # The compiled hand paths read the six hand sensors at any range (passed to the kernel).
     six = {name: layout.hand_six_frame for name, layout in LAYOUTS.items()}

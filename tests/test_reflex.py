@@ -413,3 +413,16 @@ def test_a_bias_input_is_searched_with_the_sensors(robot, tmp_path):
             run.fitness,
             tmp_path,
         )
+
+
+def test_the_reflex_keeps_the_networks_offset_cap(robot, tmp_path):
+    """A network evolved with another offset cap is taught under the reflex layout of that
+    cap; a layout of the paper's cap is a clear error that names both."""
+    start = _network(9, "paper_cap30")
+    cfg = _config(sensors="paper_cap30", reflex_sensors="camera_cap30")
+    run = EvolutionRun(cfg, tmp_path, robot=robot, progress=False)
+    reflex = Reflex(cfg, run.runner, start, run.fitness, tmp_path)
+    assert reflex.runner.rules.sensors.offset_cap_cm == 30.0
+    paper_cap = _config(sensors="paper_cap30", reflex_sensors="paper_camera")
+    with pytest.raises(InvalidArgument, match="at 10 cm.*at 30 cm"):
+        Reflex(paper_cap, run.runner, start, run.fitness, tmp_path)

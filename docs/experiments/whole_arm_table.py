@@ -9,7 +9,9 @@ layout (seeded). DLS and the planner read no sensors, so noise does not change t
 evaluated once per scene set (``--no-baselines`` leaves them out).
 
 Run: ``python docs/experiments/whole_arm_table.py --networks "LABEL=FOLDER" [--networks ...]
-[--no-baselines]`` (about 10 minutes on one core for the baselines and two groups of five).
+[--no-baselines] [--clear-exact]`` (``--clear-exact``: the noise falls on what is seen only,
+a clear sensor reading exactly the range; about 10 minutes on one core for the baselines and
+two groups of five).
 Prints one JSON object: per controller and scene set, the mean and standard deviation over
 the networks of % within 10 cm, % collisions and the mean final distance.
 """
@@ -65,8 +67,14 @@ def network_groups(parser: argparse.ArgumentParser) -> dict[str, list[Path]]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-baselines", action="store_true", help="leave out DLS, planner")
+    parser.add_argument(
+        "--clear-exact",
+        action="store_true",
+        help="noise on what is seen only: a clear sensor reads exactly the range",
+    )
     found = network_groups(parser)
     args = parser.parse_args()
+    noise = {**NOISE, "noise_when_clear": False} if args.clear_exact else NOISE
     groups = {k: [ok.ControllerNetwork.load(p) for p in paths] for k, paths in found.items()}
     robot = ok.Oscar6()
     scene_sets = {"paper placements": None, "mixed-v1 test scenes": load_benchmark("mixed-v1").test}
@@ -84,12 +92,12 @@ def main() -> None:
                 reports = []
                 for net in nets:
                     clean = net.rules.sensors.without_noise()
-                    layout = clean.replace(**NOISE) if noisy else clean
+                    layout = clean.replace(**noise) if noisy else clean
                     report = ok.evaluate(net, robot=robot, scenes=scenes, sensors=layout)
                     reports.append(report.to_dict())
                 row[label + (", noisy" if noisy else "")] = _summary(reports)
         table[where] = row
-    print(json.dumps(table, indent=1))
+    print(json.dumps({"noise": noise, **table}, indent=1))
 
 
 if __name__ == "__main__":

@@ -134,13 +134,13 @@ def check_reflex_layout(layout: SensorLayout, network: SensorLayout) -> SensorLa
     def shape(x: SensorLayout) -> str:
         joints = ", joint angles" if x.joint_inputs else ""
         bias = ", a bias input" if x.bias_input else ""
-        return f"{x.n_sensors} sensors, {x.reading!r}{joints}{bias}, offset cap {x.offset_cap!r}"
+        cap = f"offset cap {x.offset_cap!r} at {x.offset_cap_cm:g} cm"
+        return f"{x.n_sensors} sensors, {x.reading!r}{joints}{bias}, {cap}"
 
-    mine = (layout.reading, layout.joint_inputs, layout.offset_cap, layout.bias_input)
-    if (
-        mine != (network.reading, network.joint_inputs, network.offset_cap, network.bias_input)
-        or layout.n_sensors < network.n_sensors
-    ):
+    def inputs(x: SensorLayout) -> tuple[object, ...]:
+        return (x.reading, x.joint_inputs, x.offset_cap, x.offset_cap_cm, x.bias_input)
+
+    if inputs(layout) != inputs(network) or layout.n_sensors < network.n_sensors:
         raise InvalidArgument(
             f"reflex_sensors {layout.name!r} ({shape(layout)}) must have the network's "
             f"reading, joint inputs, bias input and offset cap and at least its sensors "

@@ -302,13 +302,16 @@ class Lockstep:
                 self._body_frame,
                 self.layout.range_cm,
                 self.layout.offset_cap == "direction",
+                self.layout.offset_cap_cm,
             )
             if self._noise is not None:
                 distance_cm = self._noise.apply(self.layout, distance_cm, idx, self.moves[idx])
             sensors_cm = self.layout.encode(distance_cm)
         else:
             offset_cm = capped_offsets_cm(
-                camera_offsets_m(target - hand, camera), self.layout.offset_cap
+                camera_offsets_m(target - hand, camera),
+                self.layout.offset_cap,
+                self.layout.offset_cap_cm,
             )
             sensors_cm = self._sensors_cm(idx, q, hand)
         return MoveInputs(
@@ -559,6 +562,7 @@ class Lockstep:
             self.layout.offset_cap == "direction",
             None if self._noise is None else self._noise.rows(idx),
             self.layout.bias_input,
+            self.layout.offset_cap_cm,
         )
         bad = np.flatnonzero(status == RUN_NONFINITE)
         if len(bad):  # the first to fail in the step loop: fewest moves, then lowest trial

@@ -147,13 +147,15 @@ class _Observer:
         body_frame: bool = False,
         range_cm: float | None = None,
         cap_direction: bool = False,
+        cap_cm: float | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """The capped camera-frame offsets [cm] (n, 3) and the six hand sensors' distances
         [cm] (n, 6): along world axes, or with ``body_frame`` along the hand's (camera) frame's
         axes, as :class:`~oscar_kit.world.layout.LayoutSensors` reads ``paper_camera`` (the
         camera frame is the hand's: the hand kernel needs them on one joint, unrotated).
         ``range_cm``: the sensors' range (the world's, 10 cm, if ``None``); ``cap_direction``:
-        the offsets capped as a whole (``offset_cap="direction"``), not by component."""
+        the offsets capped as a whole (``offset_cap="direction"``), not by component;
+        ``cap_cm``: the cap [cm] (the paper's 10 cm if ``None``)."""
         from oscar_kit.controller import TARGET_CAP_CM
 
         n = len(hand)
@@ -172,7 +174,7 @@ class _Observer:
             self.parallel,
             self.safe_d,
             self.range_cm if range_cm is None else float(range_cm),
-            TARGET_CAP_CM,
+            TARGET_CAP_CM if cap_cm is None else float(cap_cm),
             bool(cap_direction),
             bool(body_frame),
             self.dirs,
@@ -369,6 +371,7 @@ class HandKernel(_Observer):
         cap_direction: bool = False,
         noise: TrialNoise | None = None,
         bias_input: bool = False,
+        cap_cm: float | None = None,
     ) -> tuple[IntArray, FloatArray]:
         """Run every trial to its end, trial *i* moved by network *i* (the fused loop).
 
@@ -383,7 +386,8 @@ class HandKernel(_Observer):
         ``noise``: the trials' sensor noise (row *i* trial *i*'s, :class:`TrialNoise
         <oscar_kit.world.layout.TrialNoise>`), applied to the distances before the reading,
         bit for bit as the step loop applies it; ``bias_input``: the networks' last input is
-        the constant :data:`~oscar_kit.controller.BIAS_INPUT`.
+        the constant :data:`~oscar_kit.controller.BIAS_INPUT`; ``cap_cm``: the offsets' cap
+        [cm] (the paper's 10 cm if ``None``).
 
         Two things differ from the step loop's arithmetic, both within rounding:
 
@@ -451,7 +455,7 @@ class HandKernel(_Observer):
             self.parallel,
             self.safe_d,
             self.range_cm if range_cm is None else float(range_cm),
-            TARGET_CAP_CM,
+            TARGET_CAP_CM if cap_cm is None else float(cap_cm),
             bool(cap_direction),
             bool(proximity),
             bool(body_frame),

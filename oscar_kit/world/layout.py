@@ -29,7 +29,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.controller import BIAS_INPUT, OFFSET_CAPS, OffsetCap
+from oscar_kit.controller import BIAS_INPUT, OFFSET_CAPS, TARGET_CAP_CM, OffsetCap
 from oscar_kit.errors import InvalidArgument, UnknownName
 from oscar_kit.scene import Scene
 from oscar_kit.world.sensors import (
@@ -138,6 +138,9 @@ class SensorLayout:
             the sensors (*beyond the paper*).
         offset_cap: How the target offset is capped (:data:`~oscar_kit.controller.OffsetCap`):
             ``"components"``, the paper's, or ``"direction"`` (*beyond the paper*).
+        offset_cap_cm: The cap itself [cm]: the paper's 10 cm
+            (:data:`~oscar_kit.controller.TARGET_CAP_CM`), or another (*beyond the paper*: a
+            larger cap tells the networks more of how far a far target is).
         bias_input: The controllers also read a constant :data:`BIAS_INPUT`, their last input
             (*beyond the paper*, whose networks have no bias: a clear sensor's reading is
             their only constant, and it changes when an obstacle is seen).
@@ -154,6 +157,7 @@ class SensorLayout:
     offset_cap: OffsetCap = "components"
     bias_input: bool = False
     noise_when_clear: bool = True
+    offset_cap_cm: float = TARGET_CAP_CM
     _names: tuple[str, ...] = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -177,6 +181,17 @@ class SensorLayout:
             raise UnknownName("offset cap", self.offset_cap, list(OFFSET_CAPS))
         if not isinstance(self.bias_input, bool):
             raise InvalidArgument(f"bias_input must be True or False, got {self.bias_input!r}")
+        if not (
+            isinstance(self.offset_cap_cm, (int, float))
+            and not isinstance(self.offset_cap_cm, bool)
+            and math.isfinite(self.offset_cap_cm)
+            and self.offset_cap_cm > 0.0
+        ):
+            raise InvalidArgument(
+                f"offset_cap_cm must be a number > 0 [cm] (the paper's: {TARGET_CAP_CM}), "
+                f"got {self.offset_cap_cm!r}"
+            )
+        object.__setattr__(self, "offset_cap_cm", float(self.offset_cap_cm))
         if not isinstance(self.noise_when_clear, bool):
             raise InvalidArgument(
                 f"noise_when_clear must be True or False, got {self.noise_when_clear!r}"
@@ -248,6 +263,7 @@ class SensorLayout:
             reading="distance",
             joint_inputs=False,
             offset_cap="components",
+            offset_cap_cm=TARGET_CAP_CM,
             bias_input=False,
             sites=(replace(site, frame="world"),),
         )
@@ -284,9 +300,16 @@ class SensorLayout:
     def range_sensors(self) -> SensorLayout:
         """The same range sensors without the joint inputs and the constant, and with the
         paper's offset cap (what a sensor reader reads)."""
-        if not self.joint_inputs and self.offset_cap == "components" and not self.bias_input:
+        paper_cap = self.offset_cap == "components" and self.offset_cap_cm == TARGET_CAP_CM
+        if not self.joint_inputs and paper_cap and not self.bias_input:
             return self
-        return replace(self, joint_inputs=False, offset_cap="components", bias_input=False)
+        return replace(
+            self,
+            joint_inputs=False,
+            offset_cap="components",
+            offset_cap_cm=TARGET_CAP_CM,
+            bias_input=False,
+        )
 
     def replace(self, **changes: Any) -> SensorLayout:
         """This layout with some settings changed (e.g. ``noise_cm=1.0, dropout=0.05``)."""
@@ -317,6 +340,9 @@ class SensorLayout:
             **({"offset_cap": self.offset_cap} if self.offset_cap != "components" else {}),
             **({"bias_input": True} if self.bias_input else {}),
             **({"noise_when_clear": False} if not self.noise_when_clear else {}),
+            **(
+                {"offset_cap_cm": self.offset_cap_cm} if self.offset_cap_cm != TARGET_CAP_CM else {}
+            ),
         }
 
     @classmethod
@@ -345,6 +371,7 @@ class SensorLayout:
                 data.get("offset_cap", "components"),
                 data.get("bias_input", False),
                 data.get("noise_when_clear", True),
+                data.get("offset_cap_cm", TARGET_CAP_CM),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidArgument(f"not a sensor layout: {exc}") from exc
@@ -429,6 +456,12 @@ CAMERA_DIRECTION_LAYOUT = PAPER_CAMERA_LAYOUT.replace(
 PAPER_BIAS_LAYOUT = PAPER_LAYOUT.replace(name="paper_bias", bias_input=True)
 CAMERA_BIAS_LAYOUT = PAPER_CAMERA_LAYOUT.replace(name="camera_bias", bias_input=True)
 
+#: The paper's inputs with the target offset capped at 30 cm instead of 10 (``offset_cap_cm``;
+#: *beyond the paper*, which caps at 10 cm; ``docs/recipes.md``), and ``paper_camera`` with it
+#: (the reflex's layout after a ``paper_cap30`` primary).
+PAPER_CAP30_LAYOUT = PAPER_LAYOUT.replace(name="paper_cap30", offset_cap_cm=30.0)
+CAMERA_CAP30_LAYOUT = PAPER_CAMERA_LAYOUT.replace(name="camera_cap30", offset_cap_cm=30.0)
+
 #: The shipped layouts by name.
 LAYOUTS: dict[str, SensorLayout] = {
     "paper": PAPER_LAYOUT,
@@ -446,6 +479,8 @@ LAYOUTS: dict[str, SensorLayout] = {
     "camera_direction": CAMERA_DIRECTION_LAYOUT,
     "paper_bias": PAPER_BIAS_LAYOUT,
     "camera_bias": CAMERA_BIAS_LAYOUT,
+    "paper_cap30": PAPER_CAP30_LAYOUT,
+    "camera_cap30": CAMERA_CAP30_LAYOUT,
 }
 
 

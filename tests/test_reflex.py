@@ -423,6 +423,5 @@ def test_the_reflex_keeps_the_networks_offset_cap(robot, tmp_path):
     run = EvolutionRun(cfg, tmp_path, robot=robot, progress=False)
     reflex = Reflex(cfg, run.runner, start, run.fitness, tmp_path)
     assert reflex.runner.rules.sensors.offset_cap_cm == 30.0
-    paper_cap = _config(sensors="paper_cap30", reflex_sensors="paper_camera")
-    with pytest.raises(InvalidArgument, match="at 10 cm.*at 30 cm"):
-        Reflex(paper_cap, run.runner, start, run.fitness, tmp_path)
+    with pytest.raises(InvalidArgument, match="at 10 cm.*at 30 cm"):  # when configured
+        _config(sensors="paper_cap30", reflex_sensors="paper_camera")

@@ -32,18 +32,23 @@ def run_ray_script(script: str, tmp_path, *args: str, timeout: float = 400) -> d
     """Run ``script`` (Python source whose last stdout line is JSON) in a network namespace
     whose only interface is the loopback, so that the local Ray instance it starts binds to
     127.0.0.1 only (Ray binds to the node address, not to 127.0.0.1 on Linux); the process is
-    stopped by its own id if it outlives ``timeout``. Skips without Ray or ``unshare -n``."""
+    stopped by its own id if it outlives ``timeout``. Ray's session files go to a temporary
+    folder of their own (``RAY_TMPDIR``; short, as Ray's socket paths must be), removed after
+    the run. Skips without Ray or ``unshare -n``."""
     import json
     import os
+    import shutil
     import subprocess
     import sys
+    import tempfile
 
     pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'oscar_kit[ray]'")
     if subprocess.run(["unshare", "-n", "true"], capture_output=True).returncode != 0:
         pytest.skip("needs a network namespace (unshare -n, as root) to keep Ray on 127.0.0.1")
     path = tmp_path / "ray_script.py"
     path.write_text(script)
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    ray_dir = tempfile.mkdtemp(prefix="oscar_ray_")
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "RAY_TMPDIR": ray_dir}
     command = " ".join([sys.executable, str(path), *args])
     proc = subprocess.Popen(
         ["unshare", "-n", "bash", "-c", f"ip link set lo up && exec {command}"],
@@ -58,5 +63,6 @@ def run_ray_script(script: str, tmp_path, *args: str, timeout: float = 400) -> d
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        shutil.rmtree(ray_dir, ignore_errors=True)
     assert proc.returncode == 0, err[-2000:]
     return json.loads(out.strip().splitlines()[-1])

@@ -24,7 +24,9 @@ def test_tutorials_are_numbered() -> None:
 
 
 @pytest.mark.parametrize("script", TUTORIALS, ids=lambda p: p.stem)
-def test_tutorial_runs_and_twin_is_in_sync(script: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_tutorial_runs_and_twin_is_in_sync(
+    script: Path, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
     twin = script.with_suffix(".ipynb")
     assert twin.is_file(), f"{twin.name} missing: run `jupytext --to ipynb {script}`"
     from_script = jupytext.read(script)
@@ -32,6 +34,9 @@ def test_tutorial_runs_and_twin_is_in_sync(script: Path, monkeypatch: pytest.Mon
     assert _sources(stored) == _sources(from_script), f"{twin.name} is out of date"
     monkeypatch.setenv("OSCAR_KIT_BUDGET", "small")
     monkeypatch.setenv("MPLBACKEND", "Agg")
+    # What a tutorial writes for its reader (its output folders, the meshcat server's log)
+    # goes to this test's own folder, not to the machine's /tmp.
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
     client = NotebookClient(
         from_script,
         timeout=600,

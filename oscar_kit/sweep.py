@@ -30,6 +30,7 @@ import json
 import math
 import os
 import signal
+import time
 from collections.abc import Generator, Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -510,6 +511,25 @@ def _interrupt_workers(pids: list[int]) -> None:
             os.kill(pid, signal.SIGINT)
 
 
+#: Longest wait for the cancelled runs of an interrupted Ray sweep to end [s].
+RAY_CANCEL_TIMEOUT_S = 60.0
+
+
+def _cancel_ray_runs(ray: Any, refs: list[Any], timeout_s: float = RAY_CANCEL_TIMEOUT_S) -> None:
+    """Cancel the Ray tasks ``refs`` and wait until each has ended (at most ``timeout_s``).
+
+    A cancel that reaches a task while the cluster is handing it to a worker can be lost, and
+    the task then runs to its end; so the cancel is sent again, every half second, to every
+    task that has not ended yet (a cancel of an ended task does nothing).
+    """
+    deadline = time.monotonic() + timeout_s
+    left = list(refs)
+    while left and time.monotonic() < deadline:
+        for ref in left:
+            ray.cancel(ref)
+        _, left = ray.wait(left, num_returns=len(left), timeout=0.5)
+
+
 def _execute_ray(
     specs: list[RunSpec], workers: int, address: str
 ) -> Generator[tuple[int, dict[str, Any]], None, None]:
@@ -537,14 +557,15 @@ def _execute_ray(
                 done, _ = ray.wait(list(pending), num_returns=1)
                 for ref in done:
                     i = pending.pop(ref)
-                    submit()
                     yield i, ray.get(ref)
+                # Only once the caller asks for the next run: an interrupt at the yield then
+                # has no run to take back that was sent a moment before.
+                submit()
         except BaseException:
             # A cluster this sweep did not start outlives it: leave nothing running there.
             # The runs under way get a KeyboardInterrupt and write their checkpoints, as in a
             # local worker; the runs not yet sent are dropped.
-            for ref in pending:
-                ray.cancel(ref)
+            _cancel_ray_runs(ray, list(pending))
             raise
     finally:
         if started_here:

@@ -301,9 +301,11 @@ def test_server_stop_is_idempotent_and_leaves_no_process() -> None:
     srv = MeshcatServer()
     pid = srv.pid
     assert pid_alive(pid) and pid in running_server_pids()
+    log = srv._log_path
     srv.stop()
     srv.stop()
     assert not pid_alive(pid) and pid not in running_server_pids() and not srv.running
+    assert not log.exists()
 
 
 def test_server_exits_by_itself_when_its_parent_is_killed() -> None:
@@ -311,13 +313,14 @@ def test_server_exits_by_itself_when_its_parent_is_killed() -> None:
         "import time\n"
         "from oscar_kit.viz.server import MeshcatServer\n"
         "s = MeshcatServer()\n"
-        "print(s.pid, flush=True)\n"
+        "print(s.pid, s._log_path, flush=True)\n"
         "time.sleep(120)\n"
     )
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     try:
-        server_pid = int(parent.stdout.readline())
-        assert pid_alive(server_pid)
+        pid_text, log_text = parent.stdout.readline().split(maxsplit=1)
+        server_pid, log = int(pid_text), Path(log_text.strip())
+        assert pid_alive(server_pid) and log.is_file()
     finally:
         os.kill(parent.pid, signal.SIGKILL)  # no atexit, no close(): only the watchdog is left
         parent.wait()
@@ -325,6 +328,7 @@ def test_server_exits_by_itself_when_its_parent_is_killed() -> None:
     while pid_alive(server_pid) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not pid_alive(server_pid)
+    assert not log.exists()  # an orphan removes its own log: nothing is left in the temp folder
 
 
 def test_connection_to_nothing_times_out_with_a_viewer_error() -> None:

@@ -2,7 +2,8 @@
 starts: meshcat's ZMQ/websocket bridge with its web server bound to 127.0.0.1 only.
 
 Prints ``zmq_url=...`` and ``web_url=...`` (one line each) once it listens, then serves until it
-is terminated or its parent process (``--parent-pid``) is gone.
+is terminated or its parent process (``--parent-pid``) is gone. Orphaned, it also removes its
+own log (``--log``), which the parent would have removed when stopping it.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import contextlib
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import tornado.ioloop
@@ -49,6 +51,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the server; returns when terminated or orphaned."""
     parser = argparse.ArgumentParser(description="oscar_kit's loopback meshcat server")
     parser.add_argument("--parent-pid", type=int, default=None, help="exit when it is gone")
+    parser.add_argument("--log", default=None, help="this server's log, removed if orphaned")
     args = parser.parse_args(argv)
     bridge = _LoopbackBridge(host=LOOPBACK_HOST)
     print(f"zmq_url={bridge.zmq_url}", flush=True)
@@ -59,6 +62,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         def check_parent() -> None:
             if os.getppid() != parent:  # reparented: the parent died without stopping us
+                if args.log is not None:
+                    Path(args.log).unlink(missing_ok=True)
                 loop.stop()
 
         tornado.ioloop.PeriodicCallback(check_parent, _PARENT_CHECK_MS).start()

@@ -101,6 +101,8 @@ class MeshcatServer:
                     "oscar_kit.viz._serve",
                     "--parent-pid",
                     str(os.getpid()),
+                    "--log",
+                    log_name,
                 ],
                 stdin=subprocess.DEVNULL,
                 stdout=log,

@@ -934,13 +934,15 @@ def _run_chromium(chromium: str, page: Path, out: Path, budget_ms: int, size) ->
             f"--screenshot={out}",
             page.as_uri(),
         ]
-        # Its own process group (pgid = its pid), so its helper processes go with it.
+        # Its own process group (pgid = its pid), so its helper processes go with it; its
+        # temporary files (the singleton socket's folder) go into the profile, removed below.
         proc = subprocess.Popen(
             cmd,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             stdin=subprocess.DEVNULL,
             start_new_session=True,
+            env={**os.environ, "TMPDIR": profile},
         )
         err = b""
         try:

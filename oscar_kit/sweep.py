@@ -30,7 +30,6 @@ import json
 import math
 import os
 import signal
-import time
 from collections.abc import Generator, Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -511,25 +510,6 @@ def _interrupt_workers(pids: list[int]) -> None:
             os.kill(pid, signal.SIGINT)
 
 
-#: Longest wait for the cancelled runs of an interrupted Ray sweep to end [s].
-RAY_CANCEL_TIMEOUT_S = 60.0
-
-
-def _cancel_ray_runs(ray: Any, refs: list[Any], timeout_s: float = RAY_CANCEL_TIMEOUT_S) -> None:
-    """Cancel the Ray tasks ``refs`` and wait until each has ended (at most ``timeout_s``).
-
-    A cancel that reaches a task while the cluster is handing it to a worker can be lost, and
-    the task then runs to its end; so the cancel is sent again, every half second, to every
-    task that has not ended yet (a cancel of an ended task does nothing).
-    """
-    deadline = time.monotonic() + timeout_s
-    left = list(refs)
-    while left and time.monotonic() < deadline:
-        for ref in left:
-            ray.cancel(ref)
-        _, left = ray.wait(left, num_returns=len(left), timeout=0.5)
-
-
 def _execute_ray(
     specs: list[RunSpec], workers: int, address: str
 ) -> Generator[tuple[int, dict[str, Any]], None, None]:
@@ -565,7 +545,10 @@ def _execute_ray(
             # A cluster this sweep did not start outlives it: leave nothing running there.
             # The runs under way get a KeyboardInterrupt and write their checkpoints, as in a
             # local worker; the runs not yet sent are dropped.
-            _cancel_ray_runs(ray, list(pending))
+            # One cancel each: a second one would interrupt the run again while it writes its
+            # checkpoint (and can abort Ray's worker).
+            for ref in pending:
+                ray.cancel(ref)
             raise
     finally:
         if started_here:

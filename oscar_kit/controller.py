@@ -237,13 +237,17 @@ class TwoStageController:
         return self.secondary.act(observation)
 
 
-def decode_action(outputs: npt.ArrayLike, step_limit_rad: float) -> Action:
+def decode_action(
+    outputs: npt.ArrayLike, step_limit_rad: float, full_step_at: float = 1.0
+) -> Action:
     """The :class:`Action` of a 7-vector of output activations in design §4 order.
 
     ``[dir1, mag1, dir2, mag2, dir3, mag3, override]``: joint *i* moves by
-    ``sign(dir_i) * mag_i * step_limit`` with ``mag_i`` in [0, 1] (values outside are clipped,
-    as a sigmoid unit never produces them); ``override > 0`` stops the arm. A direction or
-    override activation within :data:`DEAD_BAND` of 0 counts as 0 (no turn, no stop).
+    ``sign(dir_i) * min(1, mag_i / full_step_at) * step_limit`` with ``mag_i`` in [0, 1]
+    (values outside are clipped, as a sigmoid unit never produces them; ``full_step_at`` is
+    the rules' :attr:`~oscar_kit.reach.rules.ReachRules.full_step_at`, 1.0 for the paper);
+    ``override > 0`` stops the arm. A direction or override activation within
+    :data:`DEAD_BAND` of 0 counts as 0 (no turn, no stop).
 
     Raises:
         ControllerError: Wrong shape or non-finite values.
@@ -255,14 +259,14 @@ def decode_action(outputs: npt.ArrayLike, step_limit_rad: float) -> Action:
         )
     if not np.all(np.isfinite(a)):
         raise ControllerError(f"an action vector must be finite, got {a.tolist()}", a)
-    stop, dq = decode_actions(a[None, :], step_limit_rad)
+    stop, dq = decode_actions(a[None, :], step_limit_rad, full_step_at)
     if stop[0]:
         return Action(np.zeros(3), stop=True)
     return Action(dq[0])
 
 
 def decode_actions(
-    outputs: FloatArray, step_limit_rad: float
+    outputs: FloatArray, step_limit_rad: float, full_step_at: float = 1.0
 ) -> tuple[npt.NDArray[np.bool_], FloatArray]:
     """Stops (n,) and joint steps (n, 3) [rad] of output activations (n, 7) in design §4 order.
 
@@ -271,7 +275,10 @@ def decode_actions(
     stop = outputs[:, 6] > DEAD_BAND
     d = outputs[:, 0:6:2]
     sign = np.where(d > DEAD_BAND, 1.0, np.where(d < -DEAD_BAND, -1.0, 0.0))
-    dq = sign * np.clip(outputs[:, 1:6:2], 0.0, 1.0) * step_limit_rad
+    magnitude = np.clip(outputs[:, 1:6:2], 0.0, 1.0)
+    if full_step_at != 1.0:
+        magnitude = np.minimum(magnitude / full_step_at, 1.0)
+    dq = sign * magnitude * step_limit_rad
     return stop, dq
 
 

@@ -140,7 +140,7 @@ class OscarReachEnv(gym.Env[np.ndarray, np.ndarray]):
             raise InvalidArgument("call reset() before step()")
         if not trial.running:
             raise InvalidArgument("the episode has ended: call reset() before step()")
-        decoded = decode_action(action, task.step_limit_rad)
+        decoded = decode_action(action, task.step_limit_rad, task.rules.full_step_at)
         trial.step(np.array([decoded.stop]), np.asarray(decoded.dq, np.float64)[None, :])
         outcome: str | None = None
         if not trial.running:

@@ -102,6 +102,9 @@ def network_digest(net: ControllerNetwork) -> str:
     h.update(net.labels.astype(np.int64).tobytes())
     h.update(net.weights.astype(np.float64).tobytes())
     h.update(f"{net.stage}:{net.input_scale!r}:{net.output_scale!r}".encode())
+    full = float(net.metadata.get("full_step_at", 1.0))
+    if full != 1.0:  # the paper's decoding leaves the digests of earlier networks as they were
+        h.update(f":full_step_at={full!r}".encode())
     return h.hexdigest()
 
 
@@ -233,7 +236,8 @@ class ControllerNetwork:
         """The trial rules the network was evolved under, and is replayed under.
 
         The stage's step limit, and from :attr:`metadata` the collision mode (``"hand"`` if
-        not recorded), the moves per trial (40), :attr:`joint_limits` and :attr:`layout`.
+        not recorded), the moves per trial (40), :attr:`joint_limits`, :attr:`layout` and
+        ``full_step_at`` (1.0, the paper's decoding, if not recorded).
         """
         return ReachRules(
             mode=str(self.metadata.get("mode", "hand")),  # type: ignore[arg-type]
@@ -241,6 +245,7 @@ class ControllerNetwork:
             max_moves=int(self.metadata.get("max_moves", MAX_MOVES)),
             joint_limits=self.joint_limits,
             sensors=self.layout,
+            full_step_at=float(self.metadata.get("full_step_at", 1.0)),
         )
 
     @property
@@ -274,7 +279,9 @@ class ControllerNetwork:
 
     def act(self, observation: Observation) -> Action:
         """The network's move for an observation (reads only ``observation.vector``)."""
-        return decode_action(self.outputs(observation.vector), self.step_limit_rad)
+        return decode_action(
+            self.outputs(observation.vector), self.step_limit_rad, self.rules.full_step_at
+        )
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | Path) -> Path:

@@ -208,7 +208,7 @@ class OscarReachVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         fresh = np.flatnonzero(self._autoreset)
         moving = np.flatnonzero(~self._autoreset)
         if len(moving):
-            stop, dq = decode_actions(a[moving], self.rules.step_limit_rad)
+            stop, dq = decode_actions(a[moving], self.rules.step_limit_rad, self.rules.full_step_at)
             order = trials.inputs().trial  # the running trials: the sub-environments moving
             if not np.array_equal(order, moving):
                 raise InvalidArgument("the vector env's trials are out of step with its envs")

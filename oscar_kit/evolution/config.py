@@ -19,7 +19,7 @@ from oscar_kit.errors import (
     check_seed,
 )
 from oscar_kit.network import check_scale
-from oscar_kit.reach.rules import ReachRules
+from oscar_kit.reach.rules import ReachRules, check_full_step_at
 from oscar_kit.sane import SANEParams
 from oscar_kit.task import (
     DEFAULT_JOINT_LIMITS,
@@ -68,6 +68,7 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "joint_limits": "end",
     "input_scale": 1.0,
     "output_scale": 1.0,
+    "full_step_at": 1.0,
     "trials_per_network": 1,
     "common_trials": False,
     "fitness": "score",
@@ -185,6 +186,11 @@ class EvolutionConfig:
             *within the paper*: it fixes the inputs, not the weight scale). 1.0 = raw cm.
         output_scale: The networks' output scale, the gain of the magnitude sigmoids
             (:class:`~oscar_kit.network.ControllerNetwork`; *within the paper*).
+        full_step_at: The magnitude activation that takes the full step: a joint moves by
+            ``min(1, magnitude / full_step_at)`` of the step limit
+            (:attr:`~oscar_kit.reach.rules.ReachRules.full_step_at`). 1.0 is the paper's
+            normalisation, under which a sigmoid never takes the full 5°; below 1 is *beyond
+            the paper*. The networks record it and replay under it.
         trials_per_network: Training trials per network per generation; the fitness is the
             mean score (*beyond the paper*, which evaluates each network on one trial).
         common_trials: Evaluate every network of a generation on the same
@@ -286,6 +292,7 @@ class EvolutionConfig:
     joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS
     input_scale: float = 1.0
     output_scale: float = 1.0
+    full_step_at: float = 1.0
     trials_per_network: int = 1
     common_trials: bool = False
     fitness: FitnessRule = "score"
@@ -321,6 +328,7 @@ class EvolutionConfig:
             raise InvalidArgument(f"stage must be one of {STAGES}, got {self.stage!r}")
         check_mode(self.mode)
         check_joint_limits(self.joint_limits)
+        object.__setattr__(self, "full_step_at", check_full_step_at(self.full_step_at))
         check_seed(self.seed)
         if self.stage == "secondary" and self.primary_path is None:
             raise InvalidArgument("the secondary stage needs primary_path (a primary network .npz)")
@@ -491,7 +499,12 @@ class EvolutionConfig:
     def rules(self) -> ReachRules:
         """The evolving stage's trial rules (recorded in every network it saves)."""
         return ReachRules(
-            self.mode, self.step_limit_deg, self.max_moves, self.joint_limits, self.layout
+            self.mode,
+            self.step_limit_deg,
+            self.max_moves,
+            self.joint_limits,
+            self.layout,
+            self.full_step_at,
         )
 
     def to_dict(self) -> dict[str, Any]:

@@ -373,6 +373,7 @@ class EvolutionRun:
             "sensors": self.config.layout.to_dict(),
             "input_scale": self.config.input_scale,
             "output_scale": self.config.output_scale,
+            **({"full_step_at": c} if (c := self.config.full_step_at) != 1.0 else {}),
             "seed": self.config.seed,
             "generation": generation,
             "test": test,

@@ -86,6 +86,11 @@ class TrialRunner:
     ) -> None:
         self.robot = robot
         primary_rules = rules if isinstance(rules, ReachRules) else ReachRules.primary(rules)
+        #: How the evolving networks' magnitudes decode; the fixed primary of secondary
+        #: trials decodes as it records.
+        self.full_step_at = primary_rules.full_step_at
+        if primary is not None:
+            primary_rules = primary_rules.replace(full_step_at=primary.rules.full_step_at)
         self.rules = primary_rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
         self.mode = self.rules.mode
         self.primary = primary
@@ -147,7 +152,9 @@ class TrialRunner:
                 w_in,
                 w_out,
                 batch,
-                self.rules.replace(step_limit_deg=SECONDARY_STEP_DEG),
+                self.rules.replace(
+                    step_limit_deg=SECONDARY_STEP_DEG, full_step_at=self.full_step_at
+                ),
                 primary_rules=self.rules,
                 handover="stopped",
             )

@@ -563,6 +563,7 @@ class Lockstep:
             None if self._noise is None else self._noise.rows(idx),
             self.layout.bias_input,
             self.layout.offset_cap_cm,
+            self.rules.full_step_at,
         )
         bad = np.flatnonzero(status == RUN_NONFINITE)
         if len(bad):  # the first to fail in the step loop: fewest moves, then lowest trial
@@ -594,17 +595,17 @@ class Lockstep:
         w2 = np.require(w_out, dtype=np.float64, requirements=["C", "W"])
         target = np.require(self.target, dtype=np.float64, requirements=["C", "W"])
         scene = np.require(self.scene, dtype=np.int64, requirements=["C", "W"])
-        step_rad = self.rules.step_limit_rad
+        step_rad, full = self.rules.step_limit_rad, self.rules.full_step_at
         paper = self.layout.is_paper
         while self.running:
             idx = self._idx
             if paper and self._camera is not None:
                 status, outputs, dq = kernel.decide(
-                    idx, self._hand, self._camera, target, scene, w1, w2, step_rad
+                    idx, self._hand, self._camera, target, scene, w1, w2, step_rad, full
                 )
             else:
                 seen = self._observe(idx, self._q, self._hand, self._camera)
-                status, outputs, dq = decide_inputs(idx, seen.vector, w1, w2, step_rad)
+                status, outputs, dq = decide_inputs(idx, seen.vector, w1, w2, step_rad, full)
             bad = np.flatnonzero(status == RUN_NONFINITE)
             if len(bad):  # as the step loop: the first running row
                 first = int(bad[0])
@@ -653,6 +654,7 @@ class Lockstep:
                     joint_limits=self.rules.joint_limits,
                     max_moves=self.rules.max_moves,
                     sensors=self.rules.sensors,
+                    full_step_at=self.rules.full_step_at,
                 )
             )
         return out

@@ -43,6 +43,7 @@ class Episode:
         joint_limits: The task's joint-limit rule.
         max_moves: The task's move budget.
         sensors: The sensor layout the controller read.
+        full_step_at: The magnitude activation that took the full step (1.0: the paper's).
     """
 
     q: FloatArray
@@ -61,12 +62,18 @@ class Episode:
     joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS
     max_moves: int = MAX_MOVES
     sensors: SensorLayout = PAPER_LAYOUT
+    full_step_at: float = 1.0
 
     @property
     def rules(self) -> ReachRules:
         """The rules the trial ran under."""
         return ReachRules(
-            self.mode, self.step_limit_deg, self.max_moves, self.joint_limits, self.sensors
+            self.mode,
+            self.step_limit_deg,
+            self.max_moves,
+            self.joint_limits,
+            self.sensors,
+            self.full_step_at,
         )
 
     @property

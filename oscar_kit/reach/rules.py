@@ -1,12 +1,13 @@
 """The rules of a reach trial as one value (design §3, §5).
 
-A trial's rules are five settings: which parts of the arm may not touch anything (the collision
+A trial's rules are six settings: which parts of the arm may not touch anything (the collision
 ``mode``), the largest step of a controlled joint per move (the stage: 5° primary, 1°
-secondary), the number of moves, what happens at a joint limit, and the sensors the controller
+secondary), the number of moves, what happens at a joint limit, the sensors the controller
 reads (a :class:`~oscar_kit.world.layout.SensorLayout`; the paper's six hand sensors by
-default). :class:`ReachRules` holds them, validated, frozen and hashable, so that one value
-passes from a task to the back-ends, the evaluation, evolution, the env, the viewer and the
-files, and a network replays under the rules it was evolved with
+default) and, for networks, the activation of a magnitude unit that takes the full step (the
+paper's 1.0 by default). :class:`ReachRules` holds them, validated, frozen and hashable, so
+that one value passes from a task to the back-ends, the evaluation, evolution, the env, the
+viewer and the files, and a network replays under the rules it was evolved with
 (:meth:`ReachRules.from_dict` reads them back from its metadata).
 """
 
@@ -50,6 +51,17 @@ def check_joint_limits(rule: object) -> JointLimitRule:
     return rule  # type: ignore[return-value]
 
 
+def check_full_step_at(value: object) -> float:
+    """``value`` as a float if it is a number in (0, 1]; else raise :class:`InvalidArgument`."""
+    ok = isinstance(value, int | float | np.floating) and not isinstance(value, bool)
+    if not ok or not (0.0 < float(value) <= 1.0):  # type: ignore[arg-type]
+        raise InvalidArgument(
+            f"full_step_at must be a number in (0, 1] (the magnitude activation that takes "
+            f"the full step; 1.0 is the paper's), got {value!r}"
+        )
+    return float(value)  # type: ignore[arg-type]
+
+
 @dataclass(frozen=True)
 class ReachRules:
     """The rules of a reach trial.
@@ -64,6 +76,11 @@ class ReachRules:
             stops there and the trial goes on) or ``"end"`` (such a move is illegal).
         sensors: The sensor layout the controller reads (a layout, its name in
             :data:`~oscar_kit.world.layout.LAYOUTS`, or its dict): ``"paper"`` by default.
+        full_step_at: How a network's magnitude unit (a sigmoid, in [0, 1]) becomes a step:
+            ``min(1, magnitude / full_step_at)`` of the step limit. 1.0 (the default) is the
+            paper's normalisation, under which a sigmoid never quite takes the full step;
+            below 1 the full step is reached at that activation (*beyond the paper*). Only the
+            networks' action decoding reads it.
 
     Raises:
         InvalidArgument: A setting is not valid (the message says what is).
@@ -75,6 +92,7 @@ class ReachRules:
     max_moves: int = MAX_MOVES
     joint_limits: JointLimitRule = DEFAULT_JOINT_LIMITS
     sensors: SensorLayout = PAPER_LAYOUT
+    full_step_at: float = 1.0
 
     def __post_init__(self) -> None:
         check_mode(self.mode)
@@ -90,6 +108,7 @@ class ReachRules:
             raise InvalidArgument(f"step_limit_deg must be > 0 [deg], got {limit!r}")
         object.__setattr__(self, "max_moves", int(moves))
         object.__setattr__(self, "step_limit_deg", float(limit))
+        object.__setattr__(self, "full_step_at", check_full_step_at(self.full_step_at))
 
     # ------------------------------------------------------------------ presets
     @classmethod
@@ -130,14 +149,19 @@ class ReachRules:
 
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict[str, Any]:
-        """The rules as a JSON-ready dict (:meth:`from_dict` reads it back)."""
-        return {
+        """The rules as a JSON-ready dict (:meth:`from_dict` reads it back). ``full_step_at``
+        is written only where it is not the paper's 1.0, so files of paper-decoded networks
+        read as before."""
+        out: dict[str, Any] = {
             "mode": self.mode,
             "step_limit_deg": self.step_limit_deg,
             "max_moves": self.max_moves,
             "joint_limits": self.joint_limits,
             "sensors": self.sensors.to_dict(),
         }
+        if self.full_step_at != 1.0:
+            out["full_step_at"] = self.full_step_at
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], **defaults: Any) -> ReachRules:
@@ -146,7 +170,7 @@ class ReachRules:
         Keys that are not settings are ignored; a setting missing from ``data`` comes from
         ``defaults``, else from the class defaults.
         """
-        known = {"mode", "step_limit_deg", "max_moves", "joint_limits", "sensors"}
+        known = {"mode", "step_limit_deg", "max_moves", "joint_limits", "sensors", "full_step_at"}
         unknown = set(defaults) - known
         if unknown:
             raise InvalidArgument(

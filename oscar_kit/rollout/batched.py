@@ -93,7 +93,7 @@ def run_networks(
                 f"{out[bad].tolist()}",
                 out[bad],
             )
-        stop, dq = decode_actions(out, step_rad)
+        stop, dq = decode_actions(out, step_rad, trials.rules.full_step_at)
         trials.step(stop, dq)
     return trials.result()
 

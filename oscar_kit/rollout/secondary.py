@@ -115,13 +115,15 @@ def run_secondary(
         trials: The trials.
         rules: The secondary's rules (``ReachRules.secondary()``, hand mode, if omitted).
         primary_rules: The primary's rules (``rules`` with the primary's 5° step limit if
-            omitted).
+            omitted, and a primary network's own ``full_step_at``).
         handover: ``"stopped"`` (the secondary runs where the primary stopped or made all its
             moves) or ``"always"`` (also after a refused move); see the module docstring.
     """
     rules = ReachRules.secondary() if rules is None else rules
     if primary_rules is None:
-        primary_rules = rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
+        recorded = getattr(primary, "rules", None)
+        full = recorded.full_step_at if isinstance(recorded, ReachRules) else 1.0
+        primary_rules = rules.replace(step_limit_deg=PRIMARY_STEP_DEG, full_step_at=full)
     n = len(trials)
     wi, wo = check_networks(w_in, w_out, n, rules.sensors.n_inputs)
     first, starts, over = handoff(backend, primary, trials, primary_rules, handover=handover)

@@ -35,15 +35,20 @@ class MatrixController:
     stage's limit.
     """
 
-    def __init__(self, w_in: FloatArray, w_out: FloatArray, step_limit_deg: float) -> None:
+    def __init__(
+        self, w_in: FloatArray, w_out: FloatArray, step_limit_deg: float, full_step_at: float = 1.0
+    ) -> None:
         self.w_in, self.w_out = w_in, w_out
         self.step_limit_deg = step_limit_deg
         self.step_limit_rad = math.radians(step_limit_deg)
+        self.full_step_at = full_step_at
 
     def act(self, observation: Observation) -> Action:
         """The network's move for an observation (reads only ``observation.vector``)."""
         return decode_action(
-            forward(self.w_in, self.w_out, observation.vector), self.step_limit_rad
+            forward(self.w_in, self.w_out, observation.vector),
+            self.step_limit_rad,
+            self.full_step_at,
         )
 
 
@@ -96,7 +101,7 @@ class SerialBackend(RolloutBackend):
         for i in range(n):
             task = self.task(int(placement[i]), rules)
             # The rules' step limit, whatever stage it is: no stage is guessed from a number.
-            controller = MatrixController(wi[i], wo[i], rules.step_limit_deg)
+            controller = MatrixController(wi[i], wo[i], rules.step_limit_deg, rules.full_step_at)
             ep = task.rollout(controller, trials.start_q[i], trials.target[i])
             outcome[i] = OUTCOMES.index(ep.outcome)
             score[i] = ep.score

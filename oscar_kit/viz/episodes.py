@@ -29,7 +29,7 @@ from oscar_kit.errors import (
     OscarError,
     RobotMismatch,
 )
-from oscar_kit.reach.rules import ReachRules, replay_rules
+from oscar_kit.reach.rules import ReachRules, check_full_step_at, replay_rules
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import Scene, paper_scene
 from oscar_kit.targets import paper_targets
@@ -77,6 +77,7 @@ def save_episode(
         "joint_limits": episode.joint_limits,
         "max_moves": int(episode.max_moves),
         "sensors": episode.sensors.to_dict(),
+        **({"full_step_at": f} if (f := float(episode.full_step_at)) != 1.0 else {}),
         "metadata": dict(metadata or {}),
     }
     try:
@@ -178,6 +179,7 @@ def load_episode(path: str | Path, robot: Oscar6 | None = None) -> Episode:
             joint_limits=check_joint_limits(meta.get("joint_limits", "end")),
             max_moves=int(meta.get("max_moves", MAX_MOVES)),
             sensors=get_layout(meta.get("sensors")),
+            full_step_at=check_full_step_at(meta.get("full_step_at", 1.0)),
         )
     except OscarError:
         raise

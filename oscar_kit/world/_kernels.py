@@ -571,6 +571,7 @@ def _decide_row(
     out: FloatArray,
     nc: int,
     step_rad: float,
+    full_step_at: float,
     dq: FloatArray,
 ) -> int:
     """One network's forward pass on inputs ``x`` and the action rule of ``decode_actions``:
@@ -608,7 +609,7 @@ def _decide_row(
     for k in range(nc):
         d = out[2 * k]
         sign = 1.0 if d > dead_band else (-1.0 if d < -dead_band else 0.0)
-        dq[k] = sign * min(max(out[2 * k + 1], 0.0), 1.0) * step_rad
+        dq[k] = sign * min(min(max(out[2 * k + 1], 0.0), 1.0) / full_step_at, 1.0) * step_rad
     return RUN_MOVE
 
 
@@ -629,6 +630,7 @@ def _run_networks(
     w_in: FloatArray,
     w_out: FloatArray,
     step_rad: float,
+    full_step_at: float,
     max_moves: int,
     ctrl: IntArray,
     lower: FloatArray,
@@ -757,7 +759,7 @@ def _run_networks(
             if joint_inputs:
                 for k in range(nc):
                     x[9 + k] = q_t[ctrl[k]]
-            decided = _decide_row(w1, w2, x, hid, out, nc, step_rad, dq)
+            decided = _decide_row(w1, w2, x, hid, out, nc, step_rad, full_step_at, dq)
             if decided != RUN_MOVE:
                 status[t] = decided
                 break
@@ -798,6 +800,7 @@ def _observe_decide(
     w_in: FloatArray,
     w_out: FloatArray,
     step_rad: float,
+    full_step_at: float,
     nc: int,
     offsets: FloatArray,
     dirs_z: FloatArray,
@@ -844,7 +847,9 @@ def _observe_decide(
             x_offset,
             x_sensors,
         )
-        status[r] = _decide_row(w_in[t], w_out[t], x, hid, outputs[r], nc, step_rad, dq[r])
+        status[r] = _decide_row(
+            w_in[t], w_out[t], x, hid, outputs[r], nc, step_rad, full_step_at, dq[r]
+        )
 
 
 @njit(cache=True, error_model="numpy")
@@ -854,6 +859,7 @@ def _decide(
     w_in: FloatArray,
     w_out: FloatArray,
     step_rad: float,
+    full_step_at: float,
     nc: int,
     outputs: FloatArray,
     dq: FloatArray,
@@ -864,7 +870,9 @@ def _decide(
     hid = np.empty(w_in.shape[1])
     for r in range(x.shape[0]):
         t = rows[r]
-        status[r] = _decide_row(w_in[t], w_out[t], x[r], hid, outputs[r], nc, step_rad, dq[r])
+        status[r] = _decide_row(
+            w_in[t], w_out[t], x[r], hid, outputs[r], nc, step_rad, full_step_at, dq[r]
+        )
 
 
 @njit(cache=True, error_model="numpy")

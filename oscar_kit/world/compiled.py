@@ -194,6 +194,7 @@ class _Observer:
         w_in: FloatArray,
         w_out: FloatArray,
         step_rad: float,
+        full_step_at: float = 1.0,
     ) -> tuple[IntArray, FloatArray, FloatArray]:
         """One lock-step decision of the running trials ``rows`` (rows of the batch's
         ``target`` (B, 3), ``scene`` (B,) and networks ``w_in`` (B, 16, 9), ``w_out``
@@ -218,6 +219,7 @@ class _Observer:
             _writable(w_in, dtype=np.float64),
             _writable(w_out, dtype=np.float64),
             float(step_rad),
+            float(full_step_at),
             dq.shape[1],
             self.offsets,
             self.dirs_z,
@@ -238,7 +240,12 @@ class _Observer:
 
 
 def decide_inputs(
-    rows: IntArray, x: FloatArray, w_in: FloatArray, w_out: FloatArray, step_rad: float
+    rows: IntArray,
+    x: FloatArray,
+    w_in: FloatArray,
+    w_out: FloatArray,
+    step_rad: float,
+    full_step_at: float = 1.0,
 ) -> tuple[IntArray, FloatArray, FloatArray]:
     """:meth:`_Observer.decide` on given inputs ``x`` (m, inputs), any sensor layout's."""
     m = len(rows)
@@ -251,6 +258,7 @@ def decide_inputs(
         _writable(w_in, dtype=np.float64),
         _writable(w_out, dtype=np.float64),
         float(step_rad),
+        float(full_step_at),
         dq.shape[1],
         outputs,
         dq,
@@ -372,6 +380,7 @@ class HandKernel(_Observer):
         noise: TrialNoise | None = None,
         bias_input: bool = False,
         cap_cm: float | None = None,
+        full_step_at: float = 1.0,
     ) -> tuple[IntArray, FloatArray]:
         """Run every trial to its end, trial *i* moved by network *i* (the fused loop).
 
@@ -429,6 +438,7 @@ class HandKernel(_Observer):
             np.ascontiguousarray(w_in, dtype=np.float64),
             np.ascontiguousarray(w_out, dtype=np.float64),
             float(step_rad),
+            float(full_step_at),
             int(max_moves),
             self.ctrl,
             self.lower,

@@ -4,13 +4,20 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint typecheck pytest bench clean
+.PHONY: demo test lint typecheck pytest bench constraints clean
 
-$(STAMP): pyproject.toml
+# constraints.txt pins every installed distribution to the versions the shipped numbers were
+# measured with (numpy's linear algebra and cma's CMA-ES change a run's numbers).
+$(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,bench,ray,planner]"
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,bench,ray,planner]"
 	touch $(STAMP)
+
+# Re-pin to what is installed now (after a deliberate upgrade; re-measure the pinned numbers).
+constraints: $(STAMP)
+	{ sed -n '1,2p' constraints.txt; $(BIN)/python -m pip freeze --exclude-editable; } > constraints.tmp
+	mv constraints.tmp constraints.txt
 
 demo: $(STAMP)
 	$(BIN)/oscar-kit demo

@@ -36,7 +36,7 @@ import numpy as np
 from oscar_kit.collision import Mode, check_mode
 from oscar_kit.errors import InvalidArgument
 from oscar_kit.evaluation import Report, evaluate, validation_targets
-from oscar_kit.evolution import EvolutionConfig, generations_to
+from oscar_kit.evolution import EvolutionConfig, generations_to, package_versions
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.recipes import get_recipe
 from oscar_kit.robot import Oscar6
@@ -174,6 +174,7 @@ def reproduce(
             "overrides": plan.overrides,
             "polish_cap": plan.polish_cap,
         },
+        "packages": package_versions(),
         "paper": PAPER,
         "dls": {},
         "recipes": {},

@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 
+import cma
 import numpy as np
 import pytest
 
@@ -41,6 +42,8 @@ def test_history_files_and_best(robot, tmp_path) -> None:
     best = ControllerNetwork.load(tmp_path / "run" / "best.npz")
     assert best.stage == "primary" and best.metadata["seed"] == 3
     assert best.metadata["provenance"]["git"]
+    packages = best.metadata["provenance"]["packages"]
+    assert packages["numpy"] == np.__version__ and packages["cma"] == cma.__version__
     assert json.loads((tmp_path / "run" / "history.json").read_text())[0]["generation"] == 0
     # The best network's recorded test numbers are reproducible from the saved file.
     run = EvolutionRun(_config(), tmp_path / "other", robot=robot, progress=False)

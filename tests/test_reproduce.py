@@ -27,6 +27,7 @@ def test_quick_reproduction(tmp_path) -> None:
     results = json.loads((out / "results.json").read_text())
     assert set(results["recipes"]) == {"paper", "default"}
     assert set(results["dls"]) == {"hand", "full_arm"}
+    assert results["packages"]["numpy"] == np.__version__
     assert results["dls"]["hand"]["n_trials"] == 587
     assert abs(results["dls"]["hand"]["pct_collision"] - 10.562) < 1e-3
     for recipe in ("paper", "default"):

@@ -42,6 +42,7 @@ from oscar_kit.evolution.run import (
     generations_to,
     git_revision,
     make_run_backend,
+    package_versions,
     replace_network,
 )
 from oscar_kit.evolution.trials import (
@@ -77,6 +78,7 @@ __all__ = [
     "generations_to",
     "git_revision",
     "make_run_backend",
+    "package_versions",
     "replace_network",
     "sample_trials",
     "test_trials",

@@ -116,6 +116,26 @@ def git_revision() -> str:
         return "unknown"
 
 
+#: The installed distributions whose versions can change a run's numbers (the CMA-ES search and
+#: the linear algebra behind it, the kinematics, the collisions, the compiled loops).
+PROVENANCE_PACKAGES = ("numpy", "cma", "pin", "python-fcl", "numba", "trimesh")
+
+
+def package_versions() -> dict[str, str]:
+    """The Python version and those of :data:`PROVENANCE_PACKAGES` (``"not installed"`` for a
+    missing one): a run made with other versions may not be the same bit for bit."""
+    from importlib import metadata
+    from platform import python_version
+
+    out = {"python": python_version()}
+    for name in PROVENANCE_PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
 class _Progress(NamedTuple):
     """A run's state after its last finished generation: what a checkpoint holds."""
 
@@ -383,6 +403,7 @@ class EvolutionRun:
                 "command": self.command,
                 "oscar_kit_version": __version__,
                 "git": git_revision(),
+                "packages": package_versions(),
             },
         }
 

@@ -6,7 +6,9 @@ mode="hand")`` returns one. A secondary network is meant to run after the primar
 mode (:class:`~oscar_kit.controller.TwoStageController`, :func:`pretrained_two_stage`).
 
 They come from the reproduction of the ``default`` recipe (``oscar-kit reproduce``: 10 runs in
-hand mode, 3 in full-arm mode; ``docs/reproduction/``): per mode, the run whose primary did best
+hand mode, 3 in full-arm mode; ``docs/reproduction/``), in hand mode from the one before the
+recipe took the full step at 0.8 (``full_step_at``; the hand controllers replayed under their
+own recorded decoding): per mode, the run whose primary did best
 on the validation protocol over training targets (:func:`oscar_kit.reproduce.select_run`; the
 test set plays no part), its primary and the secondary evolved on it: seed 8 in hand mode,
 seed 0 in full-arm mode. Each primary is SANE's network, then the recipe's CMA-ES polish

@@ -216,6 +216,17 @@ _DEFAULT_KNOBS = _replace(
         "validation protocol against 67.7 +- 5.2% for the same runs' SANE champions, 5 seeds; "
         "about 4 minutes a run.",
     ),
+    Knob(
+        "full_step_at",
+        0.8,
+        "beyond the paper",
+        "a joint moves by min(1, magnitude / 0.8) of the 5-degree step limit (the paper: the "
+        "magnitude times the limit, a sigmoid that never reaches the full step, so the "
+        "networks never took it on the long turns): over 10 runs paired with the paper's "
+        "decoding, +1.7 +- 2.2 points within 10 cm on the validation protocol (85.2 +- 2.0% "
+        "vs 83.5 +- 1.8%; 7 of 10 runs gaining), collisions +0.1 +- 1.0 points; hand mode "
+        "(docs/recipes.md).",
+    ),
 )
 
 
@@ -293,6 +304,13 @@ RECIPES: dict[str, Recipe] = {
                         "turned them to (a two-stage controller runs both under one layout).",
                     ),
                     Knob("reflex_generations", 0, "paper", "the reflex is a primary stage."),
+                    Knob(
+                        "full_step_at",
+                        1.0,
+                        "paper",
+                        "the secondary decodes its 1-degree steps as the paper does (0.8 was "
+                        "measured on the primary only).",
+                    ),
                 ),
             ),
             (
@@ -311,6 +329,13 @@ RECIPES: dict[str, Recipe] = {
                         "instead of 300 (behind the 600-generation reflex's primaries) from "
                         "1.07 to 1.00 cm (58.2% -> 61.0%), every run gaining at both steps; "
                         "about 24 min a run (docs/sensor_layouts.md).",
+                    ),
+                    Knob(
+                        "full_step_at",
+                        1.0,
+                        "paper",
+                        "full-arm mode keeps the paper's decoding: 0.8 was measured in hand "
+                        "mode only.",
                     ),
                 ),
             ),

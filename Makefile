@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 .PHONY: demo test lint typecheck pytest bench constraints clean
 
 # constraints.txt pins every installed distribution to the versions the shipped numbers were
-# measured with (numpy's linear algebra and cma's CMA-ES change a run's numbers).
+# measured with (another numpy, cma, pin, fcl or numba can change a run's numbers).
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import functools
 import json
 import os
 import subprocess
@@ -123,7 +124,13 @@ PROVENANCE_PACKAGES = ("numpy", "cma", "pin", "python-fcl", "numba", "trimesh")
 
 def package_versions() -> dict[str, str]:
     """The Python version and those of :data:`PROVENANCE_PACKAGES` (``"not installed"`` for a
-    missing one): a run made with other versions may not be the same bit for bit."""
+    missing one): a run made with other versions may not be the same bit for bit. Looked up
+    once per process (about 2 ms; a run records it with every new best network)."""
+    return dict(_package_versions())
+
+
+@functools.cache
+def _package_versions() -> dict[str, str]:
     from importlib import metadata
     from platform import python_version
 

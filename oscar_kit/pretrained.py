@@ -6,15 +6,16 @@ mode="hand")`` returns one. A secondary network is meant to run after the primar
 mode (:class:`~oscar_kit.controller.TwoStageController`, :func:`pretrained_two_stage`).
 
 They come from the reproduction of the ``default`` recipe (``oscar-kit reproduce``: 10 runs in
-hand mode, 3 in full-arm mode; ``docs/reproduction/``), in hand mode from the one before the
-recipe took the full step at 0.8 (``full_step_at``; the hand controllers replayed under their
-own recorded decoding): per mode, the run whose primary did best
+hand mode, 3 in full-arm mode; ``docs/reproduction/``): per mode, the run whose primary did best
 on the validation protocol over training targets (:func:`oscar_kit.reproduce.select_run`; the
-test set plays no part), its primary and the secondary evolved on it: seed 8 in hand mode,
-seed 0 in full-arm mode. Each primary is SANE's network, then the recipe's CMA-ES polish
-(``metadata["polish"]``) and its reflex, which reads the sensors in the hand's frame
-(``paper_camera``; its secondary reads them there too). They were evolved, and are replayed,
-under saturating joint limits and the sensor layout they record.
+test set plays no part), its primary and the secondary evolved on it: seed 3 in hand mode,
+seed 0 in full-arm mode. The hand primary decodes its magnitude units with the full step at
+0.8 (``full_step_at``, as it records); its run was made by the sweep that measured that knob,
+with the recipe's settings otherwise, and read back by ``reproduce``. Each primary is SANE's
+network, then the recipe's CMA-ES polish (``metadata["polish"]``) and its reflex, which reads
+the sensors in the hand's frame (``paper_camera``; its secondary reads them there too). They
+were evolved, and are replayed, under saturating joint limits and the sensor layout they
+record.
 """
 
 from __future__ import annotations

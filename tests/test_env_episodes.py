@@ -9,6 +9,7 @@ and the environment's rewards must be the episode's changes in score.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import gymnasium as gym
@@ -88,36 +89,43 @@ def _run_env(env, task, controller, seed: int, placement: int, split: str) -> di
     }
 
 
-def _env(mode: str, step_limit_deg: float, max_moves: int) -> gym.Env:
-    return gym.make(
-        "OscarReach-v0",
-        mode=mode,
-        step_limit_deg=step_limit_deg,
-        max_moves=max_moves,
-        joint_limits="saturate",
-    ).unwrapped
+def _rules(controller, mode: str, step_limit_deg: float, max_moves: int) -> ok.ReachRules:
+    """A network's own recorded rules (its sensors, its decoding of the magnitudes:
+    ``full_step_at``), else the task's under saturating limits."""
+    if isinstance(controller, ok.ControllerNetwork):
+        rules = controller.rules
+        assert (rules.mode, rules.step_limit_deg, rules.max_moves) == (
+            mode,
+            step_limit_deg,
+            max_moves,
+        )
+        return rules
+    return ok.ReachRules(
+        mode=mode, step_limit_deg=step_limit_deg, max_moves=max_moves, joint_limits="saturate"
+    )
+
+
+def _env(rules: ok.ReachRules) -> gym.Env:
+    return gym.make("OscarReach-v0", rules=rules).unwrapped
 
 
 @pytest.mark.parametrize("mode", ["hand", "full_arm"])
 @pytest.mark.parametrize("kind", list(KINDS))
 def test_env_episodes_equal_rollout_episodes(robot, mode, kind) -> None:
     step, max_moves = KINDS[kind]
-    env = _env(mode, step, max_moves)
     controller = _controller(kind, mode, robot)
+    rules = _rules(controller, mode, step, max_moves)
+    env = _env(rules)
     exact = isinstance(controller, ok.ControllerNetwork)  # raw outputs: the very same decode
     outcomes = set()
     longest = 0
-    for placement in range(ok.N_PAPER_PLACEMENTS):
-        seed = 31 * placement + len(kind)
+    # Rounds of one trial per placement, until the comparison has met more than one way of
+    # ending (a good primary ends most trials by running out of moves).
+    rounds = itertools.product(range(10), range(ok.N_PAPER_PLACEMENTS))
+    for repeat, placement in rounds:
+        seed = 31 * placement + len(kind) + 1000 * repeat
         split = ("train", "test")[placement % 2]
-        task = ok.ReachTask(
-            robot,
-            ok.paper_scene(placement),
-            mode,
-            max_moves,
-            step,
-            joint_limits="saturate",
-        )
+        task = ok.ReachTask(robot, ok.paper_scene(placement), rules=rules)
         run = _run_env(env, task, controller, seed, placement, split)
         episode = task.rollout(controller, run["q"][0], run["target"])
         last = run["infos"][-1]
@@ -151,5 +159,7 @@ def test_env_episodes_equal_rollout_episodes(robot, mode, kind) -> None:
         assert run["rewards"].sum() == pytest.approx(episode.score, abs=1e-12)
         outcomes.add(episode.outcome)
         longest = max(longest, episode.moves)
+        if placement == ok.N_PAPER_PLACEMENTS - 1 and len(outcomes) >= 2 and longest >= 20:
+            break
     # The comparison covers more than one way of ending, and long episodes.
     assert len(outcomes) >= 2 and longest >= 20, (outcomes, longest)

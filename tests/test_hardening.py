@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -240,10 +241,10 @@ def test_a_terminated_sweep_stops_its_runs_with_checkpoints(tmp_path) -> None:
     assert not [q for q in queued if (q / "config.json").exists()], "a queued run started"
 
 
-def test_ctrl_c_checkpoints_and_resume_repeats_the_uninterrupted_run(tmp_path) -> None:
-    env = _tiny_grid_env(tmp_path)
-    cmd = [sys.executable, "-m", "oscar_kit.cli", "evolve", *TINY_ARGS, "--seed", "5"]
-    out = tmp_path / "run"
+def _interrupt_after(cmd: list, out: Path, env: dict, wait_s: float) -> int:
+    """Start ``cmd`` for an endless run into ``out``, send Ctrl-C ``wait_s`` after it wrote its
+    settings, check the one-line message, and return the generations its checkpoint kept."""
+    shutil.rmtree(out, ignore_errors=True)
     proc = subprocess.Popen(
         [*cmd, "--generations", "100000", "--checkpoint-every", "100000", "--json", "--out", out],
         env=env,
@@ -257,14 +258,26 @@ def test_ctrl_c_checkpoints_and_resume_repeats_the_uninterrupted_run(tmp_path) -
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (out / "config.json").exists():
         time.sleep(0.1)
-    time.sleep(1.5)
+    time.sleep(wait_s)
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
     line = _one_error_line(stderr)
     assert "interrupted" in line and "--resume" in line
     meta = json.loads(str(read_npz(out / CHECKPOINT, "checkpoint")["meta"]))
-    done = len(meta["history"])
+    return len(meta["history"])
+
+
+def test_ctrl_c_checkpoints_and_resume_repeats_the_uninterrupted_run(tmp_path) -> None:
+    env = _tiny_grid_env(tmp_path)
+    cmd = [sys.executable, "-m", "oscar_kit.cli", "evolve", *TINY_ARGS, "--seed", "5"]
+    out = tmp_path / "run"
+    # Interrupted mid-run: later if the machine is so loaded that no generation was done yet
+    # (an interrupt before the first keeps an empty checkpoint, which is checked too).
+    for wait_s in (1.5, 5.0, 15.0):
+        done = _interrupt_after(cmd, out, env, wait_s)
+        if done >= 1:
+            break
     assert 1 <= done < 100000
     # Resuming to `done + 3` generations gives the history of an uninterrupted run.
     n = str(done + 3)

@@ -4,6 +4,10 @@ These are the networks of the reproduction run chosen on the validation protocol
 targets; ``oscar_kit.reproduce.select_run``), evolved with the ``default`` recipe. They do **not**
 reach the paper's numbers (docs/recipes.md). The assertions pin what they measure so a change
 that alters them is noticed.
+
+The hand primary is run 3 of the sweep that measured ``full_step_at=0.8`` with the recipe's
+other settings (``reproduce`` read it back as its run 3); so its command names the sweep, and
+the test checks its recorded settings against the recipe instead.
 """
 
 from __future__ import annotations
@@ -12,9 +16,11 @@ import pytest
 
 import oscar_kit as ok
 from oscar_kit.errors import FileFormatError, UnknownName
+from oscar_kit.network import network_digest
 from oscar_kit.pretrained import pretrained_two_stage
+from oscar_kit.recipes import get_recipe
 
-SHIPPED_SEED = {"hand": 8, "full_arm": 0}
+SHIPPED_SEED = {"hand": 3, "full_arm": 0}
 
 
 def test_shipped_controllers_and_provenance() -> None:
@@ -34,10 +40,32 @@ def test_shipped_controllers_and_provenance() -> None:
             assert command.startswith(
                 (".venv/bin/oscar-kit evolve", ".venv/bin/oscar-kit reproduce", "oscar-kit ")
             )
-            assert f"--seed {meta['seed']}" in command or "reproduce --full" in command
-            # Evolved with the default recipe, under saturating limits.
-            assert "recipe default" in command and net.joint_limits == "saturate"
+            assert net.joint_limits == "saturate"
+            if (stage, mode) == ("primary", "hand"):
+                assert command == f"oscar-kit sweep (variant fs08, seed {meta['seed']})"
+                _assert_default_recipe_primary(meta)
+            else:
+                # Evolved with the default recipe, under saturating limits.
+                assert "recipe default" in command
+                assert f"--seed {meta['seed']}" in command or "reproduce --full" in command
             assert len(meta["provenance"]["git"]) == 40 and meta["provenance"]["oscar_kit_version"]
+
+
+def _assert_default_recipe_primary(meta: dict) -> None:
+    """The settings a hand primary records are those of the ``default`` recipe."""
+    want = get_recipe("default").settings("primary", "hand")
+    for key in ("joint_limits", "input_scale", "output_scale", "full_step_at"):
+        assert meta[key] == want[key], key
+    assert meta["polish"]["polish_generations"] == want["polish_generations"]
+    for key in ("reflex_generations", "reflex_sensors", "reflex_blocked", "reflex_penalty"):
+        assert meta["reflex"][key] == want[key], key
+
+
+def test_secondary_hand_ran_behind_the_shipped_primary() -> None:
+    primary = ok.load_pretrained("primary", "hand")
+    secondary = ok.load_pretrained("secondary", "hand")
+    assert secondary.metadata["primary_digest"] == network_digest(primary)
+    assert secondary.metadata["seed"] == primary.metadata["seed"]
 
 
 def test_missing_and_bad_names() -> None:
@@ -63,18 +91,18 @@ def test_primary_hand_on_the_full_protocol(robot) -> None:
     assert report.joint_limits == "saturate"  # replayed under the rule it was evolved under
     # ... and under the sensors its reflex turned to the hand frame.
     assert ok.load_pretrained("primary", "hand").layout.name == "paper_camera"
-    assert report.pct_within_10cm == pytest.approx(86.882, abs=1e-3)
-    assert report.pct_collision == pytest.approx(3.918, abs=1e-3)
-    assert report.mean_final_distance_cm == pytest.approx(8.970, abs=1e-3)
+    assert report.pct_within_10cm == pytest.approx(86.712, abs=1e-3)
+    assert report.pct_collision == pytest.approx(4.429, abs=1e-3)
+    assert report.mean_final_distance_cm == pytest.approx(9.087, abs=1e-3)
 
 
 def test_two_stage_hand_on_the_full_protocol(robot) -> None:
     report = ok.evaluate(
         pretrained_two_stage("hand"), mode="hand", seed=0, robot=robot, max_moves=80
     )
-    assert report.pct_within_10cm == pytest.approx(90.460, abs=1e-3)
-    assert report.pct_within_1cm == pytest.approx(38.330, abs=1e-3)
-    assert report.mean_final_distance_cm == pytest.approx(6.851, abs=1e-3)
+    assert report.pct_within_10cm == pytest.approx(91.141, abs=1e-3)
+    assert report.pct_within_1cm == pytest.approx(84.157, abs=1e-3)
+    assert report.mean_final_distance_cm == pytest.approx(5.787, abs=1e-3)
 
 
 def test_full_arm_controllers_on_the_full_protocol(robot) -> None:

@@ -47,7 +47,8 @@ def _two_stage(
     rules: ReachRules,
 ) -> SecondaryResult:
     """The primary under ``rules``, then the secondary where it stopped or made its moves (the
-    same rules at the secondary's step limit), as
+    same rules at the secondary's step limit, its magnitudes decoded as the secondary records:
+    a primary's ``full_step_at`` is its own), as
     :class:`~oscar_kit.controller.TwoStageController` runs them."""
     return run_secondary(
         backend,
@@ -55,7 +56,10 @@ def _two_stage(
         secondary.w_in,
         secondary.w_out,
         batch,
-        rules.replace(step_limit_deg=secondary.step_limit_deg),
+        rules.replace(
+            step_limit_deg=secondary.step_limit_deg,
+            full_step_at=secondary.rules.full_step_at,
+        ),
         primary_rules=rules,
         handover="stopped",
     )

@@ -46,6 +46,10 @@ def _readonly(a: npt.ArrayLike) -> FloatArray:
     return arr
 
 
+#: Slack on a bounds distance taken as a lower bound [m] (far above its rounding).
+_BOUND_SLACK_M = 1.0e-9
+
+
 @dataclass(frozen=True, eq=False)
 class Obstacle:
     """A solid obstacle in world coordinates.
@@ -103,20 +107,50 @@ class Obstacle:
             return cls(mesh, name, "convex")
         return cls(mesh, name, "mesh")
 
-    def distance(self, points: npt.ArrayLike) -> FloatArray:
-        """Euclidean distance from points (n, 3) [m] to this solid; 0 inside or on it."""
+    def distance(self, points: npt.ArrayLike, within: float | None = None) -> FloatArray:
+        """Euclidean distance from points (n, 3) [m] to this solid; 0 inside or on it.
+
+        Args:
+            points: The points [m].
+            within: If given [m], a point whose distance is at least ``within`` may read its
+                distance to the solid's axis-aligned bounds instead (a lower bound, also at
+                least ``within``), so comparisons with ``within`` come out the same. A box is
+                always exact; for other solids this skips trimesh's closest-point query for
+                points far from the solid.
+        """
         p = np.atleast_2d(np.asarray(points, dtype=np.float64))
         if self.pose is not None and self.extents is not None:
             local = (p - self.pose[:3, 3]) @ self.pose[:3, :3]
             excess = np.maximum(np.abs(local) - 0.5 * self.extents, 0.0)
             return np.linalg.norm(excess, axis=1)
+        if within is None:
+            return self._mesh_distance(p)
+        out = self.bounds_distance(p)
+        near = out < within + _BOUND_SLACK_M
+        if near.any():
+            out[near] = self._mesh_distance(p[near])
+        return out
+
+    def bounds_distance(self, points: npt.ArrayLike) -> FloatArray:
+        """Distance from points (n, 3) [m] to the solid's axis-aligned bounds (0 inside them):
+        a lower bound of :meth:`distance`."""
+        p = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        lo, hi = self.bounds
+        return np.linalg.norm(np.maximum(np.maximum(lo - p, p - hi), 0.0), axis=1)
+
+    def _mesh_distance(self, p: FloatArray) -> FloatArray:
         _, dist, _ = trimesh.proximity.closest_point(self.mesh, p)
         return np.where(self.mesh.contains(p), 0.0, dist)
 
     @property
     def bounds(self) -> FloatArray:
-        """Axis-aligned bounds ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]`` [m]."""
-        return np.asarray(self.mesh.bounds, dtype=np.float64)
+        """Axis-aligned bounds ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]`` [m] (read-only;
+        taken from the mesh once, as the obstacle is fixed)."""
+        cached: FloatArray | None = self.__dict__.get("_bounds")
+        if cached is None:
+            cached = _readonly(np.array(self.mesh.bounds, dtype=np.float64))
+            object.__setattr__(self, "_bounds", cached)
+        return cached
 
 
 def box(
@@ -256,7 +290,17 @@ class Scene:
     def obstacle_distance(self, point: npt.ArrayLike) -> float:
         """Distance from a point [m] to the nearest obstacle (0 inside one; inf if none)."""
         p = np.asarray(point, dtype=np.float64).reshape(1, 3)
-        return min((float(o.distance(p)[0]) for o in self.obstacles), default=math.inf)
+        if all(o.pose is not None for o in self.obstacles):  # boxes: exact and cheap
+            return min((float(o.distance(p)[0]) for o in self.obstacles), default=math.inf)
+        # Nearest bounds first; an obstacle whose bounds are farther than the nearest
+        # distance so far cannot be nearer (the same minimum as measuring them all).
+        lower = [float(o.bounds_distance(p)[0]) for o in self.obstacles]
+        best = math.inf
+        for i in np.argsort(lower, kind="stable").tolist():
+            if lower[i] - _BOUND_SLACK_M > best:
+                break
+            best = min(best, float(self.obstacles[i].distance(p)[0]))
+        return best
 
     def __repr__(self) -> str:
         names = [o.name for o in self.obstacles]

@@ -242,8 +242,15 @@ def _scene_from_json(data: dict[str, Any]) -> Scene:
     return Scene(obstacles, floor=bool(data["floor"]), name=data["name"])
 
 
+#: The shipped benchmarks loaded so far, by name (building their solids takes seconds).
+_SHIPPED: dict[str, Benchmark] = {}
+
+
 def load_benchmark(name: str, path: str | Path | None = None) -> Benchmark:
     """The named benchmark as shipped (or from ``path``).
+
+    A shipped benchmark is read once per process and then shared: treat its scenes and
+    meshes as read-only.
 
     Raises:
         UnknownName: No such benchmark.
@@ -252,13 +259,18 @@ def load_benchmark(name: str, path: str | Path | None = None) -> Benchmark:
     if path is None:
         if name not in BENCHMARKS:
             raise UnknownName("scene benchmark", name, sorted(BENCHMARKS))
-        source = resources.files("oscar_kit") / "data" / f"scenes_{name}.json"
-        text = source.read_text()
-    else:
-        try:
-            text = Path(path).read_text()
-        except OSError as exc:
-            raise FileFormatError(f"cannot read scene benchmark {str(path)!r}: {exc}") from exc
+        if name not in _SHIPPED:
+            source = resources.files("oscar_kit") / "data" / f"scenes_{name}.json"
+            _SHIPPED[name] = _parse_benchmark(name, source.read_text())
+        return _SHIPPED[name]
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise FileFormatError(f"cannot read scene benchmark {str(path)!r}: {exc}") from exc
+    return _parse_benchmark(name, text)
+
+
+def _parse_benchmark(name: str, text: str) -> Benchmark:
     try:
         data = json.loads(text)
         if data.get("format") != "oscar_kit.SceneBenchmark" or data.get("version") != 1:

@@ -86,3 +86,32 @@ def test_duplicate_obstacle_names_rejected() -> None:
     a = ok.box([0, 0, 1], [0.1, 0.1, 0.1], name="a")
     with pytest.raises(InvalidArgument, match="unique"):
         ok.Scene([a, a])
+
+
+def test_distances_within_a_threshold_and_the_nearest_obstacle() -> None:
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.2)
+    ball.apply_translation([0.5, 0.0, 0.6])
+    rod = trimesh.creation.cylinder(radius=0.05, height=0.4)
+    rod.apply_translation([-0.3, 0.2, 0.4])
+    scene = ok.Scene([ball, rod, ok.box([0.0, -0.5, 0.3], [0.2, 0.2, 0.2])], floor=True)
+    assert [o.kind for o in scene.obstacles] == ["convex", "convex", "box"]
+    rng = np.random.default_rng(3)
+    points = rng.uniform([-0.8, -0.8, 0.0], [0.9, 0.6, 1.0], size=(400, 3))
+    ball_obstacle = scene.obstacles[0]
+    exact = ball_obstacle.distance(points)
+    # The ball's closed form, to the tessellation's error.
+    np.testing.assert_allclose(
+        exact, np.maximum(np.linalg.norm(points - [0.5, 0.0, 0.6], axis=1) - 0.2, 0.0), atol=2e-3
+    )
+    for within in (0.0, 0.07, 0.3):
+        near = ball_obstacle.distance(points, within)
+        close = exact < within
+        np.testing.assert_array_equal(near[close], exact[close])
+        assert np.all(near[~close] >= within) and np.all(near <= exact + 1e-12)
+        assert close.any() or within == 0.0
+    assert (ball_obstacle.distance(points, 0.07) != exact).sum() >= 100  # the bound was used
+    for p in points[:150]:
+        assert scene.obstacle_distance(p) == min(
+            float(o.distance(p[None])[0]) for o in scene.obstacles
+        )
+    assert ok.Scene([], floor=True).obstacle_distance([0.0, 0.0, 0.5]) == math.inf

@@ -170,3 +170,51 @@ def test_bad_sensor_input() -> None:
         sensors.read_cm([0.0, np.nan, 0.0])
     with pytest.raises(InvalidArgument, match="range_m must be > 0"):
         ProximitySensors(ok.paper_scene(0), range_m=0.0)
+
+
+def _near_non_boxes(scenes, rng: np.random.Generator, per_obstacle: int):
+    """Hand centres around every obstacle that is not a box: on its surface's normals, from
+    2 cm inside to 25 cm outside (past the 10 cm range plus the hand radius)."""
+    points, index = [], []
+    for s, scene in enumerate(scenes):
+        for obstacle in scene.obstacles:
+            if obstacle.pose is not None:
+                continue
+            surface, face = trimesh.sample.sample_surface(obstacle.mesh, per_obstacle, seed=s)
+            away = rng.uniform(-0.02, 0.25, size=(per_obstacle, 1))
+            points.append(surface + away * obstacle.mesh.face_normals[face])
+            index.append(np.full(per_obstacle, s))
+    return np.concatenate(points), np.concatenate(index)
+
+
+def test_culled_mesh_rays_read_as_casting_every_ray(robot) -> None:
+    from oscar_kit.scene_gen import load_benchmark
+    from oscar_kit.world.layout import ARM_LAYOUT
+    from oscar_kit.world.model import World
+    from oscar_kit.world.sensors import BatchSensors
+
+    scenes = list(load_benchmark("mixed-v1").train)[:6]
+    assert sum(o.pose is None for s in scenes for o in s.obstacles) >= 4  # non-box solids
+    rng = np.random.default_rng(5)
+    hands, scene = _near_non_boxes(scenes, rng, 40)
+    order = rng.permutation(len(scene))  # scenes interleaved, not sorted
+    hands, scene = hands[order], scene[order]
+    sensors = BatchSensors(scenes)
+    culled = sensors.read_cm(hands, scene)
+    every = np.minimum(sensors.distances_m(hands, scene) * 100.0, sensors.range_cm)
+    np.testing.assert_array_equal(culled, every)
+    for i in rng.choice(len(scene), 40, replace=False):  # the independent reference
+        np.testing.assert_allclose(
+            culled[i], _trimesh_reference_cm(scenes[scene[i]], hands[i]), atol=1e-7
+        )
+    seen = (culled > 0.0) & (culled < 10.0)
+    assert seen.sum() >= 50 and (culled == 0.0).sum() >= 5 and (culled == 10.0).sum() >= 500
+    # The same through the arm layout's rays, from arm configurations.
+    world = World(robot, scenes, kernel="numpy")
+    layout = world.layout_sensors(ARM_LAYOUT)
+    poses = world.contacts("full_arm").body_poses(random_configurations(robot, rng, 300))
+    origins, dirs = layout.rays(poses.rotation, poses.translation, poses.half_axis)
+    arm_scene = rng.integers(0, len(scenes), 300)
+    culled = layout.read_cm(poses.rotation, poses.translation, poses.half_axis, arm_scene)
+    every = np.minimum(layout.distances_m(origins, dirs, arm_scene) * 100.0, layout.range_cm)
+    np.testing.assert_array_equal(culled, every)

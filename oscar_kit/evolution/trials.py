@@ -246,7 +246,7 @@ def box_in_the_way(
     hand = robot.hand_position(start_q)
     points = hand + np.linspace(0.0, 1.0, n)[:, None] * (np.asarray(target) - hand)
     radius = task.checker.hand_radius_m
-    return any(bool(np.min(o.distance(points)) < radius) for o in task.scene.obstacles)
+    return any(bool(np.min(o.distance(points, radius)) < radius) for o in task.scene.obstacles)
 
 
 def boxes_in_the_way(runner: TrialRunner, trials: TrialSet, n: int = 32) -> npt.NDArray[np.bool_]:
@@ -262,7 +262,7 @@ def boxes_in_the_way(runner: TrialRunner, trials: TrialSet, n: int = 32) -> npt.
         radius = task.checker.hand_radius_m
         near = points[rows].reshape(-1, 3)
         for o in task.scene.obstacles:
-            gap = o.distance(near).reshape(len(rows), n).min(axis=1)
+            gap = o.distance(near, radius).reshape(len(rows), n).min(axis=1)
             way[rows] |= gap < radius
     return way
 

@@ -46,7 +46,7 @@ def starts_ok(world: World, q: FloatArray, hand: FloatArray, scene: IntArray) ->
         rows = np.flatnonzero(ok & (scene == k))
         obstacles = world.scenes[k].obstacles
         if len(rows) and obstacles:
-            gap = np.min([o.distance(hand[rows]) for o in obstacles], axis=0)
+            gap = np.min([o.distance(hand[rows], OBSTACLE_MARGIN_M) for o in obstacles], axis=0)
             ok[rows[gap < OBSTACLE_MARGIN_M]] = False
     rows = np.flatnonzero(ok)
     if len(rows):

@@ -298,7 +298,7 @@ class LayoutRays:
         """``(origins (S, 3), directions (S, 3), readings (S,))`` [m] at configuration ``q``."""
         poses = self._contacts.body_poses(np.asarray(q, dtype=np.float64)[None, :])
         origins, dirs = self._sensors.rays(poses.rotation, poses.translation, poses.half_axis)
-        dist = self._sensors.distances_m(origins, dirs, np.zeros(1, dtype=np.int64))
+        dist = self._sensors.distances_m(origins, dirs, np.zeros(1, dtype=np.int64), self.range_m)
         return origins[0], dirs[0], np.minimum(dist[0], self.range_m)
 
 

@@ -37,7 +37,7 @@ from oscar_kit.world.sensors import (
     SENSOR_NAMES,
     SENSOR_RANGE_M,
     SceneBoxes,
-    ray_mesh_distance,
+    mesh_distances,
     scene_groups,
     slab_distances,
 )
@@ -558,6 +558,7 @@ class LayoutSensors:
         self.directions = np.array(dirs, dtype=np.float64)  # (S, 3)
         self.in_body = np.array(in_body, dtype=bool)
         self.range_cm = layout.range_cm
+        self.range_m = layout.range_m
         self._has_mesh = np.array([bool(m) for m in self.boxes.meshes])
 
     def rays(
@@ -572,9 +573,16 @@ class LayoutSensors:
         dirs = np.where(self.in_body[None, :, None], turned, world)
         return point + self.radius[None, :, None] * dirs, dirs
 
-    def distances_m(self, origins: FloatArray, dirs: FloatArray, scene: IntArray) -> FloatArray:
+    def distances_m(
+        self,
+        origins: FloatArray,
+        dirs: FloatArray,
+        scene: IntArray,
+        reach_m: float | None = None,
+    ) -> FloatArray:
         """Uncapped distances [m] along each ray, (n, S): slab tests against the boxes, the
-        floor as a plane, trimesh's ray casting against any other obstacle."""
+        floor as a plane, trimesh's ray casting against any other obstacle (only the rays
+        that can meet it within ``reach_m``, when given: :func:`mesh_distances`)."""
         n, s_count = origins.shape[:2]
         best = np.full((n, s_count), np.inf)
         floor = self.floor[scene]
@@ -598,7 +606,7 @@ class LayoutSensors:
             if self._has_mesh[sc]:
                 flat_o, flat_d = o.reshape(-1, 3), d.reshape(-1, 3)
                 for _, obstacle in bx.meshes[sc]:
-                    dist = ray_mesh_distance(flat_o, flat_d, obstacle).reshape(o.shape[:2])
+                    dist = mesh_distances(flat_o, flat_d, obstacle, reach_m).reshape(o.shape[:2])
                     best[rows] = np.minimum(best[rows], dist)
         return best
 
@@ -611,7 +619,8 @@ class LayoutSensors:
     ) -> FloatArray:
         """Noise-free readings [cm], (n, S); exactly the range when nothing is near."""
         origins, dirs = self.rays(rotation, translation, half_axis)
-        return np.minimum(self.distances_m(origins, dirs, scene) * 100.0, self.range_cm)
+        dist = self.distances_m(origins, dirs, scene, self.range_m)
+        return np.minimum(dist * 100.0, self.range_cm)
 
 
 @dataclass(frozen=True)

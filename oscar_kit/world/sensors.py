@@ -8,8 +8,10 @@ solid reads 0.
 
 Boxes are intersected exactly by the slab test and the floor (the solid z <= 0) as a plane, for
 all arms × 6 rays × boxes in one set of array operations; any other obstacle with trimesh's ray
-casting against its triangles (:func:`ray_mesh_distance`), one arm at a time. This is the one
-implementation of the sensors: :class:`oscar_kit.ProximitySensors` reads one hand through it.
+casting against its triangles (:func:`ray_mesh_distance`), all rays of a scene in one call. A
+reading (capped at the range) casts only the rays that can reach the obstacle's bounds within
+the range (:func:`mesh_distances`). This is the one implementation of the sensors:
+:class:`oscar_kit.ProximitySensors` reads one hand through it.
 """
 
 from __future__ import annotations
@@ -55,6 +57,36 @@ def ray_mesh_distance(
         t = np.einsum("ij,ij->i", locations - origins[index_ray], directions[index_ray])
         np.minimum.at(out, index_ray, np.where(t >= 0.0, t, np.inf))
     out[inside] = 0.0
+    return out
+
+
+#: Margin around an obstacle's bounds when rays are culled [m]: far above the rounding of
+#: trimesh's single-precision ray casting, so that no hit within reach is culled.
+CULL_MARGIN_M = 1.0e-4
+
+
+def mesh_distances(
+    origins: FloatArray,
+    directions: FloatArray,
+    obstacle: Obstacle,
+    reach_m: float | None = None,
+) -> FloatArray:
+    """:func:`ray_mesh_distance`, casting only the rays that meet the obstacle's axis-aligned
+    bounds (padded by :data:`CULL_MARGIN_M`) within ``reach_m`` [m] of their origin.
+
+    A culled ray reads ``inf``; every hit of a ray within ``reach_m`` lies in the bounds, so
+    distances capped at ``reach_m`` are those of casting every ray. ``None`` casts them all.
+    """
+    if reach_m is None:
+        return ray_mesh_distance(origins, directions, obstacle)
+    lo, hi = obstacle.bounds
+    center, half = 0.5 * (lo + hi), 0.5 * (hi - lo) + CULL_MARGIN_M
+    parallel = np.abs(directions) < 1e-15
+    entry = slab_distances(origins - center, parallel, np.where(parallel, 1.0, directions), half)
+    near = entry <= reach_m
+    out = np.full(len(origins), np.inf)
+    if near.any():
+        out[near] = ray_mesh_distance(origins[near], directions[near], obstacle)
     return out
 
 
@@ -189,12 +221,16 @@ class BatchSensors:
         self._has_mesh = np.array([bool(m) for m in self.boxes.meshes])
         self._any_mesh = bool(self._has_mesh.any())
 
-    def distances_m(self, hand: FloatArray, scene: IntArray) -> FloatArray:
+    def distances_m(
+        self, hand: FloatArray, scene: IntArray, reach_m: float | None = None
+    ) -> FloatArray:
         """Uncapped distances [m] along the six rays of each hand, shape (n, 6).
 
         Args:
             hand: Hand-sphere centres [m], shape (n, 3).
             scene: Scene index of each hand, shape (n,).
+            reach_m: If given, distances beyond it may read ``inf`` for obstacles that are
+                not boxes (:func:`mesh_distances`; what :meth:`read_cm` caps is the same).
         """
         origins = hand[:, None, :] + self._offsets  # (n, 6, 3)
         best = np.full(origins.shape[:2], np.inf)
@@ -220,19 +256,23 @@ class BatchSensors:
         for j in range(b.n_boxes):
             best = np.minimum(best, dist[:, j])
         if self._any_mesh and some(self._has_mesh[scene]):
-            for row in np.flatnonzero(self._has_mesh[scene]):
-                for _, obstacle in b.meshes[scene[row]]:
-                    best[row] = np.minimum(
-                        best[row], ray_mesh_distance(origins[row], SENSOR_DIRECTIONS, obstacle)
-                    )
+            for s, rows in scene_groups(scene):
+                if not self._has_mesh[s]:
+                    continue
+                o = origins[rows].reshape(-1, 3)
+                d = np.broadcast_to(SENSOR_DIRECTIONS, origins[rows].shape).reshape(-1, 3)
+                for _, obstacle in b.meshes[s]:
+                    dist = mesh_distances(o, d, obstacle, reach_m).reshape(-1, 6)
+                    best[rows] = np.minimum(best[rows], dist)
         return best
 
     def read_cm(self, hand: FloatArray, scene: IntArray) -> FloatArray:
         """Sensor readings [cm], shape (n, 6); exactly the range (10.0) when nothing is near."""
-        return np.minimum(self.distances_m(hand, scene) * 100.0, self.range_cm)
+        return np.minimum(self.distances_m(hand, scene, self.range_m) * 100.0, self.range_cm)
 
 
 __all__ = [
+    "CULL_MARGIN_M",
     "HAND_RADIUS_M",
     "PAD_CENTER_M",
     "SENSOR_DIRECTIONS",
@@ -240,6 +280,7 @@ __all__ = [
     "SENSOR_RANGE_M",
     "BatchSensors",
     "SceneBoxes",
+    "mesh_distances",
     "ray_mesh_distance",
     "scene_groups",
     "slab_distances",

@@ -11,6 +11,8 @@ meshes, whose vertices lie on the true surface (band: the polygon's sagitta).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import trimesh
@@ -72,11 +74,15 @@ def _box_distances(segs: dict[str, np.ndarray], box: ok.Obstacle, inner: bool) -
 
 
 def _near_obstacle_configs(robot, obstacle, rng, n):
-    """Seeded configurations where some link's axis passes within 0.15 m of the box."""
+    """Seeded configurations where some link's axis passes within 0.15 m of the box (the base
+    turned to within 45 deg of the box's azimuth, where nearly all of them lie)."""
     out = np.zeros((0, robot.nq))
+    azimuth = math.atan2(obstacle.pose[1, 3], obstacle.pose[0, 3])
     while len(out) < n:
         batch = random_configurations(robot, rng, 4 * n)
         batch[: len(batch) // 2, 3:] = 0.0  # half with the wrist still, as in the task
+        turn = rng.uniform(azimuth - math.pi / 4, azimuth + math.pi / 4, len(batch))
+        batch[:, 0] = np.clip(turn, robot.lower[0], robot.upper[0])
         _, segs = _segments(robot, batch)
         near = _box_distances(segs, obstacle, inner=False).min(axis=1) < 0.15
         out = np.concatenate([out, batch[near]])

@@ -13,7 +13,9 @@ from typing import Any
 import numpy as np
 
 from oscar_kit.collision import MODES
+from oscar_kit.controller import TwoStageController
 from oscar_kit.evaluation import Report, evaluate
+from oscar_kit.network import ControllerNetwork
 from oscar_kit.pretrained import load_pretrained, pretrained_names, pretrained_two_stage
 from oscar_kit.robot import Oscar6
 
@@ -31,9 +33,22 @@ def _row(name: str, report: Report) -> dict[str, Any]:
     }
 
 
+def _networks(controller: Any) -> tuple[ControllerNetwork, ControllerNetwork | None] | None:
+    """The network (or the primary and secondary networks) a controller runs, if it is one."""
+    if isinstance(controller, ControllerNetwork):
+        return controller, None
+    stages = (getattr(controller, "primary", None), getattr(controller, "secondary", None))
+    if isinstance(controller, TwoStageController) and all(
+        isinstance(n, ControllerNetwork) for n in stages
+    ):
+        return stages  # type: ignore[return-value]
+    return None
+
+
 def run_demo(out_dir: str | Path = "demo_output", *, progress: bool = True) -> dict[str, Any]:
     """Evaluate, tabulate, plot and save a page; returns what was written."""
     from baselines import CameraLinearController, DLSController, JointPathController
+    from oscar_kit.rollout.evaluate import evaluate_networks
 
     out = Path(out_dir)
     from oscar_kit.files import check_output_dir
@@ -56,15 +71,22 @@ def run_demo(out_dir: str | Path = "demo_output", *, progress: bool = True) -> d
             controllers["evolved primary+secondary"] = pretrained_two_stage(mode)
         for name, controller in controllers.items():
             two_stage = name.endswith("secondary")
-            report = evaluate(
-                controller,
-                mode=mode,
-                seed=0,
-                robot=robot,
-                keep_episodes=True,
-                max_moves=80 if two_stage else 40,
-                progress=progress,
-            )
+            pair = _networks(controller)
+            if pair is not None and (pair[1] is not None or mode != "hand"):
+                # The batched protocol: the same trials and outcomes as evaluate's, distances
+                # to rounding (tests/test_rollout_evaluate.py). The page below replays the hand
+                # primary's episodes, so that one runs through evaluate.
+                report = evaluate_networks(*pair, mode=mode, seed=0, robot=robot)
+            else:
+                report = evaluate(
+                    controller,
+                    mode=mode,
+                    seed=0,
+                    robot=robot,
+                    keep_episodes=True,
+                    max_moves=80 if two_stage else 40,
+                    progress=progress,
+                )
             reports[(name, mode)] = report
             rows.append(_row(name, report))
     table = _format_table(rows)

@@ -234,10 +234,14 @@ def polish_trials_used(config: EvolutionConfig) -> int:
     selection trials (the start network, then every ``polish_select_every`` generations and
     the last)."""
     used = 0
-    for g in (config.polish_generations, config.reflex_generations):
+    stages = (
+        (config.polish_generations, config.polish_popsize),
+        (config.reflex_generations, config.reflex_candidates),
+    )
+    for g, popsize in stages:
         if g:
             points = 1 + -(-g // config.polish_select_every)
-            used += g * config.polish_popsize * config.polish_trials
+            used += g * popsize * config.polish_trials
             used += points * config.polish_select_trials
     return used
 

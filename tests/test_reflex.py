@@ -425,3 +425,27 @@ def test_the_reflex_keeps_the_networks_offset_cap(robot, tmp_path):
     assert reflex.runner.rules.sensors.offset_cap_cm == 30.0
     with pytest.raises(InvalidArgument, match="at 10 cm.*at 30 cm"):  # when configured
         _config(sensors="paper_cap30", reflex_sensors="paper_camera")
+
+
+def test_the_reflex_has_its_own_population_size(robot, tmp_path):
+    """``reflex_popsize`` sizes the reflex's CMA-ES alone; ``None`` is the polish's size, as
+    every run made before the knob existed (whose saved settings lack it) ran."""
+    from oscar_kit.evolution.polish import CHECKPOINT as POLISH_CHECKPOINT
+    from oscar_kit.sweep import polish_trials_used
+
+    cfg = _config(reflex_popsize=4)
+    run = EvolutionRun(cfg, tmp_path / "own", robot=robot, progress=False)
+    assert run.run(stop_after=10).final_report is None  # 2 SANE, 4 polish, 4 reflex
+    with (tmp_path / "own" / POLISH_CHECKPOINT).open("rb") as fh:
+        assert pickle.load(fh)["es"].popsize == 6
+    with (tmp_path / "own" / "reflex_checkpoint.pkl").open("rb") as fh:
+        assert pickle.load(fh)["es"].popsize == 4
+    assert cfg.reflex_candidates == 4 and _config().reflex_candidates == 6
+    # Trials: the polish's 4 generations of 6 candidates, the reflex's 8 of 4, on 10 trials
+    # each, plus the selection points (the start and every 4 generations: 2 + 3) on 40.
+    assert polish_trials_used(cfg) == 4 * 6 * 10 + 8 * 4 * 10 + (2 + 3) * 40
+    saved = _config().to_dict()
+    del saved["reflex_popsize"]
+    assert _config().same_reflex(saved) and not cfg.same_reflex(saved)
+    with pytest.raises(OscarError, match="reflex_popsize must be an integer >= 2"):
+        _config(reflex_popsize=1)

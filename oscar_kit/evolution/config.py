@@ -63,6 +63,7 @@ REFLEX_KNOBS = (
     "reflex_sigma",
     "reflex_noise_cm",
     "reflex_dropout",
+    "reflex_popsize",
 )
 _LEGACY_DEFAULTS: dict[str, Any] = {
     "joint_limits": "end",
@@ -98,6 +99,7 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "reflex_sigma": 0.5,
     "reflex_noise_cm": 0.0,
     "reflex_dropout": 0.0,
+    "reflex_popsize": None,
 }
 
 
@@ -255,7 +257,7 @@ class EvolutionConfig:
         reflex_generations: After SANE (and the polish, if any), teach the primary to avoid
             for this many CMA-ES generations on its sensor-to-hidden weights alone, with its
             behaviour in free space held fixed (:mod:`oscar_kit.evolution.reflex`; *beyond the
-            paper*; 0: no reflex). It takes ``polish_trials`` trials and ``polish_popsize``
+            paper*; 0: no reflex). It takes ``polish_trials`` trials and ``reflex_popsize``
             candidates per generation, and the polish's selection trials.
         reflex_sensors: The sensor layout the reflex reads, and the network after it (a name
             in :data:`~oscar_kit.world.layout.LAYOUTS` with the run's reading and at least its
@@ -276,6 +278,8 @@ class EvolutionConfig:
             have, which the paper names as what simulation misses; 0: the run's own noise).
         reflex_dropout: Probability that a reading of the reflex's trials is missed and reads
             the range (as ``reflex_noise_cm``; 0: the run's own).
+        reflex_popsize: The reflex's CMA-ES candidates per generation (*beyond the paper*;
+            ``None``: ``polish_popsize``, as before this knob existed).
     """
 
     stage: str = "primary"
@@ -322,6 +326,7 @@ class EvolutionConfig:
     reflex_sigma: float = 0.5
     reflex_noise_cm: float = 0.0
     reflex_dropout: float = 0.0
+    reflex_popsize: int | None = None
 
     def __post_init__(self) -> None:
         if self.stage not in STAGES:
@@ -338,6 +343,8 @@ class EvolutionConfig:
         _check_integer("polish_generations", self.polish_generations, 0)
         _check_integer("reflex_generations", self.reflex_generations, 0)
         _check_integer("polish_popsize", self.polish_popsize, 2)
+        if self.reflex_popsize is not None:
+            _check_integer("reflex_popsize", self.reflex_popsize, 2)
         for name in ("polish_sigma", "reflex_sigma"):
             object.__setattr__(self, name, _check_number(name, getattr(self, name), "> 0"))
         for name in ("reflex_penalty", "polish_penalty", "reflex_noise_cm"):
@@ -465,6 +472,12 @@ class EvolutionConfig:
         """The reflex knobs and their values, with the polish sizes it uses."""
         sizes = ("polish_trials", "polish_popsize", "polish_select_trials", "polish_select_every")
         return {k: getattr(self, k) for k in REFLEX_KNOBS + sizes}
+
+    @property
+    def reflex_candidates(self) -> int:
+        """The reflex's CMA-ES candidates per generation (:attr:`reflex_popsize`, else
+        :attr:`polish_popsize`)."""
+        return self.polish_popsize if self.reflex_popsize is None else self.reflex_popsize
 
     @property
     def reflex_layout(self) -> SensorLayout:

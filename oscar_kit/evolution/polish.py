@@ -178,6 +178,11 @@ class Polish:
         """CMA-ES's initial step size."""
         return self.config.polish_sigma
 
+    @property
+    def popsize(self) -> int:
+        """CMA-ES's candidates per generation."""
+        return self.config.polish_popsize
+
     def start_point(self) -> FloatArray:
         """The search's start: the start network's gene weights, flat."""
         return self.start.weights.ravel().copy()
@@ -312,7 +317,7 @@ class Polish:
             x0 = self.start_point()
             seed = int(np.random.default_rng([cfg.seed, self.stream]).integers(1, 2**31 - 1))
             es = cma.CMAEvolutionStrategy(
-                x0, self.sigma, {"seed": seed, "popsize": cfg.polish_popsize, "verbose": -9}
+                x0, self.sigma, {"seed": seed, "popsize": self.popsize, "verbose": -9}
             )
             first = self.select_score(x0)
             state = {

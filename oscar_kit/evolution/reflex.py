@@ -120,7 +120,8 @@ class Reflex(Polish):
 
     Args:
         config: The run's settings (``reflex_*`` fields; ``polish_trials``,
-            ``polish_popsize``, ``polish_select_trials`` and ``polish_select_every`` size it).
+            ``polish_select_trials`` and ``polish_select_every`` size it, and
+            ``polish_popsize`` unless ``reflex_popsize`` is set).
         runner: The run's trial runner (its back-end runs the candidates; another layout
             gets its own runner on the same back-end).
         start: The network to teach (after the polish if the run has one).
@@ -187,6 +188,10 @@ class Reflex(Polish):
     @property
     def sigma(self) -> float:
         return self.config.reflex_sigma
+
+    @property
+    def popsize(self) -> int:
+        return self.config.reflex_candidates
 
     @property
     def penalty(self) -> float:

@@ -30,7 +30,13 @@ from oscar_kit.controller import (
     decode_action,
 )
 from oscar_kit.errors import FileFormatError, InvalidArgument
-from oscar_kit.reach.rules import MAX_MOVES, JointLimitRule, ReachRules, check_joint_limits
+from oscar_kit.reach.rules import (
+    MAX_MOVES,
+    JointLimitRule,
+    ReachRules,
+    check_full_step_at,
+    check_joint_limits,
+)
 from oscar_kit.world.layout import SensorLayout, get_layout
 
 FloatArray = npt.NDArray[np.float64]
@@ -102,7 +108,7 @@ def network_digest(net: ControllerNetwork) -> str:
     h.update(net.labels.astype(np.int64).tobytes())
     h.update(net.weights.astype(np.float64).tobytes())
     h.update(f"{net.stage}:{net.input_scale!r}:{net.output_scale!r}".encode())
-    full = float(net.metadata.get("full_step_at", 1.0))
+    full = net.full_step_at
     if full != 1.0:  # the paper's decoding leaves the digests of earlier networks as they were
         h.update(f":full_step_at={full!r}".encode())
     return h.hexdigest()
@@ -245,8 +251,15 @@ class ControllerNetwork:
             max_moves=int(self.metadata.get("max_moves", MAX_MOVES)),
             joint_limits=self.joint_limits,
             sensors=self.layout,
-            full_step_at=float(self.metadata.get("full_step_at", 1.0)),
+            full_step_at=self.full_step_at,
         )
+
+    @property
+    def full_step_at(self) -> float:
+        """The magnitude activation that takes the full step (``metadata["full_step_at"]``;
+        1.0, the paper's decoding, if not recorded; :class:`~oscar_kit.reach.rules.ReachRules`).
+        """
+        return check_full_step_at(self.metadata.get("full_step_at", 1.0))
 
     @property
     def n_inputs(self) -> int:
@@ -280,7 +293,7 @@ class ControllerNetwork:
     def act(self, observation: Observation) -> Action:
         """The network's move for an observation (reads only ``observation.vector``)."""
         return decode_action(
-            self.outputs(observation.vector), self.step_limit_rad, self.rules.full_step_at
+            self.outputs(observation.vector), self.step_limit_rad, self.full_step_at
         )
 
     # ------------------------------------------------------------------ files

@@ -468,7 +468,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument("--set", action="append", metavar="k=v,...", help="base settings")
     sw.add_argument("--seeds", metavar="LIST", help="e.g. 0-4 or 0,3,7 (default 0-4)")
-    sw.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    sw.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output folder; run again to resume, or with more seeds or variants to grow the grid",
+    )
     sw.add_argument("--workers", type=int, default=1, help="runs at once (local processes)")
     sw.add_argument(
         "--ray-address", metavar="ADDR", help="run each run as a Ray task: local, auto, HOST:PORT"

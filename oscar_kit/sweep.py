@@ -10,8 +10,9 @@ list of seeds. :meth:`Sweep.run` runs every (variant, seed) as one
 * on local worker processes (``workers``, one whole run per process, rollouts batched inside),
   or as Ray tasks (``ray_address``); where a run executes changes none of its numbers;
 * resumably: a finished run (its ``final_report.json`` present) is read, not re-run; a run with
-  a checkpoint continues from it; the grid is written to ``sweep.json`` first and a folder that
-  holds another grid is refused;
+  a checkpoint continues from it; the grid is written to ``sweep.json`` first, and a folder
+  that holds another grid is refused unless this one only adds seeds or variants to it (more
+  seeds of the same variants, as an exploration grows to a reported number);
 * with a progress bar over runs.
 
 It writes ``runs.csv`` (one row per run: the best network on the *validation* protocol, the
@@ -374,12 +375,16 @@ class Sweep:
                 theirs = json.loads(path.read_text())
             except (OSError, ValueError) as exc:
                 raise FileFormatError(f"cannot read {str(path)!r}: {exc}") from exc
-            if theirs != json.loads(json.dumps(mine)):
+            mine = json.loads(json.dumps(mine))
+            if theirs == mine:
+                return
+            why = _grid_change(theirs, mine)
+            if why:
                 raise InvalidArgument(
-                    f"{str(self.out_dir)!r} holds another sweep ({path.name} differs); use "
-                    "another folder or the same grid"
+                    f"{str(self.out_dir)!r} holds another sweep ({path.name}: {why}); a "
+                    "sweep's folder takes more seeds or more variants of its grid, nothing "
+                    "else: use another folder or the same grid"
                 )
-            return
         _atomic_write(path, json.dumps(mine, indent=1))
 
     def run(self, *, progress: bool = True) -> list[dict[str, Any]]:
@@ -413,6 +418,30 @@ class Sweep:
             ("variant", "n_seeds", *(f"{c}_{s}" for c in SUMMARY_COLUMNS for s in ("mean", "std"))),
             summarize_runs(rows, list(self.variants)),
         )
+
+
+def _grid_change(theirs: object, mine: dict[str, Any]) -> str:
+    """Why the grid ``mine`` cannot take over the folder of the grid ``theirs`` (both as
+    ``sweep.json`` holds them), or ``""`` if it only adds seeds or variants to it."""
+    if not isinstance(theirs, dict) or any(theirs.get(k) != mine[k] for k in ("format", "version")):
+        return "not this version's sweep format"
+    if theirs.get("base") != mine["base"]:
+        return "the base settings differ"
+    variants, seeds = theirs.get("variants"), theirs.get("seeds")
+    if not isinstance(variants, dict) or not isinstance(seeds, list):
+        return "no variants or seeds"
+    changed = sorted(
+        k for k, v in variants.items() if k in mine["variants"] and mine["variants"][k] != v
+    )
+    if changed:
+        return f"variants {changed} have other settings"
+    dropped = sorted(set(variants) - set(mine["variants"]))
+    if dropped:
+        return f"this grid leaves out its variants {dropped}"
+    left = [s for s in seeds if s not in mine["seeds"]]
+    if left:
+        return f"this grid leaves out its seeds {left}"
+    return ""
 
 
 def run_specs(

@@ -67,8 +67,42 @@ def test_resume_reads_finished_runs_and_refuses_another_grid(tmp_path, monkeypat
     monkeypatch.setattr(EvolutionRun, "run", lambda *a, **k: pytest.fail("re-ran a run"))
     again = Sweep({"a": {}}, [3], out, base=TINY).run(progress=False)
     assert again == first
-    with pytest.raises(InvalidArgument, match="holds another sweep"):
+    with pytest.raises(InvalidArgument, match=r"holds another sweep.*\['a'\] have other"):
         Sweep({"a": {"input_scale": 0.5}}, [3], out, base=TINY).run(progress=False)
+    with pytest.raises(InvalidArgument, match="base settings differ"):
+        Sweep({"a": {}}, [3], out, base={**TINY, "generations": 3}).run(progress=False)
+
+
+def test_a_grid_grows_by_seeds_and_variants_and_never_shrinks(tmp_path, monkeypatch) -> None:
+    out = tmp_path / "sw"
+    (first,) = Sweep({"a": {}}, [3], out, base=TINY).run(progress=False)
+    ran: list[int] = []
+    real_run = EvolutionRun.run
+
+    def counting(self, *args, **kwargs):
+        ran.append(self.config.seed)
+        return real_run(self, *args, **kwargs)
+
+    monkeypatch.setattr(EvolutionRun, "run", counting)
+    # More seeds of the same variant: the finished run is read back, only the new one runs.
+    rows = Sweep({"a": {}}, [3, 5], out, base=TINY).run(progress=False)
+    assert ran == [5] and rows[0] == first and [r["seed"] for r in rows] == [3, 5]
+    grid = json.loads((out / "sweep.json").read_text())
+    assert grid["seeds"] == [3, 5]
+    # A new variant beside it, then the grown grid again: nothing else runs.
+    Sweep({"a": {}, "b": {"input_scale": 0.5}}, [3, 5], out, base=TINY).run(progress=False)
+    assert ran == [5, 3, 5]
+    again = Sweep({"a": {}, "b": {"input_scale": 0.5}}, [3, 5], out, base=TINY).run(progress=False)
+    assert ran == [5, 3, 5] and len(_rows(out / "runs.csv")) == 4 and again[0] == first
+    # A grid that leaves out seeds or variants of the folder's is refused: the record stays.
+    with pytest.raises(InvalidArgument, match=r"leaves out its seeds \[5\]"):
+        Sweep({"a": {}, "b": {"input_scale": 0.5}}, [3], out, base=TINY).run(progress=False)
+    with pytest.raises(InvalidArgument, match=r"leaves out its variants \['b'\]"):
+        Sweep({"a": {}}, [3, 5], out, base=TINY).run(progress=False)
+    assert json.loads((out / "sweep.json").read_text())["variants"] == {
+        "a": {},
+        "b": {"input_scale": 0.5},
+    }
 
 
 def test_parallel_equals_serial(tmp_path) -> None:

@@ -90,7 +90,8 @@ print("the reflex reads the sensors of layout:", recipe_run.reflex_sensors)
 # ## Comparing variants over seeds
 # One run says little: the same settings span tens of points across seeds. `Sweep` runs a grid
 # of named variants × seeds (on local processes with `workers=N`, or Ray), resumes a killed
-# sweep, and writes `runs.csv`, `history.csv`, `summary.csv` and `comparison.png`. Choose by
+# sweep, takes more seeds or variants into the same folder (the finished runs are read back),
+# and writes `runs.csv`, `history.csv`, `summary.csv` and `comparison.png`. Choose by
 # the validation columns (`val_*`, training targets); the test columns only report. The same
 # from the shell: `oscar-kit sweep --variant raw --variant scaled:output_scale=0.1 --seeds 0-4
 # --out DIR`.

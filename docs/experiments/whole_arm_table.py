@@ -13,7 +13,8 @@ Run: ``python docs/experiments/whole_arm_table.py --networks "LABEL=FOLDER" [--n
 a clear sensor reading exactly the range; about 10 minutes on one core for the baselines and
 two groups of five).
 Prints one JSON object: per controller and scene set, the mean and standard deviation over
-the networks of % within 10 cm, % collisions and the mean final distance.
+the networks of % within 10 cm, % collisions and the mean final distance, and each network's
+own numbers (``per_network``).
 """
 
 from __future__ import annotations
@@ -38,6 +39,9 @@ def _summary(reports: list[dict[str, float]]) -> dict[str, object]:
     for key in KEYS:
         values = np.array([r[key] for r in reports])
         out[key] = [float(values.mean()), float(values.std(ddof=1)) if len(values) > 1 else 0.0]
+    # Each network's own numbers, in the group's order, so that groups run apart can be
+    # pooled afterwards.
+    out["per_network"] = {key: [float(r[key]) for r in reports] for key in KEYS}
     return out
 
 

@@ -236,13 +236,13 @@ def polish_trials_used(config: EvolutionConfig) -> int:
     the last)."""
     used = 0
     stages = (
-        (config.polish_generations, config.polish_popsize),
-        (config.reflex_generations, config.reflex_candidates),
+        (config.polish_generations, config.polish_popsize, config.polish_trials),
+        (config.reflex_generations, config.reflex_candidates, config.reflex_trial_count),
     )
-    for g, popsize in stages:
+    for g, popsize, trials in stages:
         if g:
             points = 1 + -(-g // config.polish_select_every)
-            used += g * popsize * config.polish_trials
+            used += g * popsize * trials
             used += points * config.polish_select_trials
     return used
 

@@ -449,3 +449,27 @@ def test_the_reflex_has_its_own_population_size(robot, tmp_path):
     assert _config().same_reflex(saved) and not cfg.same_reflex(saved)
     with pytest.raises(OscarError, match="reflex_popsize must be an integer >= 2"):
         _config(reflex_popsize=1)
+
+
+def test_the_reflex_has_its_own_trial_count(robot, tmp_path):
+    """``reflex_trials`` sizes the reflex's training trials alone (its blocked share too);
+    ``None`` is the polish's count, as every run made before the knob existed ran."""
+    from oscar_kit.evolution.trials import boxes_in_the_way
+    from oscar_kit.sweep import polish_trials_used
+
+    cfg = _config(reflex_trials=4)
+    run = EvolutionRun(cfg, tmp_path / "a", robot=robot, progress=False)
+    trials = Reflex(cfg, run.runner, _network(3), run.fitness, tmp_path / "a").trials(0)
+    default = Reflex(_config(), run.runner, _network(3), run.fitness, tmp_path / "b").trials(0)
+    assert len(trials) == 4 and len(default) == 10
+    assert boxes_in_the_way(run.runner, trials)[2:].all()  # reflex_blocked=0.5 of the four
+    np.testing.assert_array_equal(trials.start_q[:2], default.start_q[:2])  # the same draws
+    assert cfg.reflex_trial_count == 4 and _config().reflex_trial_count == 10
+    # The polish's 4 generations of 6 candidates on 10 trials, the reflex's 8 on 4, plus the
+    # selection points (the start and every 4 generations: 2 + 3) on 40.
+    assert polish_trials_used(cfg) == 4 * 6 * 10 + 8 * 6 * 4 + (2 + 3) * 40
+    saved = _config().to_dict()
+    del saved["reflex_trials"]
+    assert _config().same_reflex(saved) and not cfg.same_reflex(saved)
+    with pytest.raises(OscarError, match="reflex_trials must be a positive integer, got 0"):
+        _config(reflex_trials=0)

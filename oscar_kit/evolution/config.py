@@ -64,6 +64,7 @@ REFLEX_KNOBS = (
     "reflex_noise_cm",
     "reflex_dropout",
     "reflex_popsize",
+    "reflex_trials",
 )
 _LEGACY_DEFAULTS: dict[str, Any] = {
     "joint_limits": "end",
@@ -100,6 +101,7 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "reflex_noise_cm": 0.0,
     "reflex_dropout": 0.0,
     "reflex_popsize": None,
+    "reflex_trials": None,
 }
 
 
@@ -257,7 +259,7 @@ class EvolutionConfig:
         reflex_generations: After SANE (and the polish, if any), teach the primary to avoid
             for this many CMA-ES generations on its sensor-to-hidden weights alone, with its
             behaviour in free space held fixed (:mod:`oscar_kit.evolution.reflex`; *beyond the
-            paper*; 0: no reflex). It takes ``polish_trials`` trials and ``reflex_popsize``
+            paper*; 0: no reflex). It takes ``reflex_trials`` trials and ``reflex_popsize``
             candidates per generation, and the polish's selection trials.
         reflex_sensors: The sensor layout the reflex reads, and the network after it (a name
             in :data:`~oscar_kit.world.layout.LAYOUTS` with the run's reading and at least its
@@ -280,6 +282,8 @@ class EvolutionConfig:
             the range (as ``reflex_noise_cm``; 0: the run's own).
         reflex_popsize: The reflex's CMA-ES candidates per generation (*beyond the paper*;
             ``None``: ``polish_popsize``, as before this knob existed).
+        reflex_trials: The reflex's common training trials per CMA-ES generation (*beyond the
+            paper*; ``None``: ``polish_trials``, as before this knob existed).
     """
 
     stage: str = "primary"
@@ -327,6 +331,7 @@ class EvolutionConfig:
     reflex_noise_cm: float = 0.0
     reflex_dropout: float = 0.0
     reflex_popsize: int | None = None
+    reflex_trials: int | None = None
 
     def __post_init__(self) -> None:
         if self.stage not in STAGES:
@@ -345,6 +350,8 @@ class EvolutionConfig:
         _check_integer("polish_popsize", self.polish_popsize, 2)
         if self.reflex_popsize is not None:
             _check_integer("reflex_popsize", self.reflex_popsize, 2)
+        if self.reflex_trials is not None:
+            _check_integer("reflex_trials", self.reflex_trials, 1)
         for name in ("polish_sigma", "reflex_sigma"):
             object.__setattr__(self, name, _check_number(name, getattr(self, name), "> 0"))
         for name in ("reflex_penalty", "polish_penalty", "reflex_noise_cm"):
@@ -478,6 +485,12 @@ class EvolutionConfig:
         """The reflex's CMA-ES candidates per generation (:attr:`reflex_popsize`, else
         :attr:`polish_popsize`)."""
         return self.polish_popsize if self.reflex_popsize is None else self.reflex_popsize
+
+    @property
+    def reflex_trial_count(self) -> int:
+        """The reflex's common training trials per generation (:attr:`reflex_trials`, else
+        :attr:`polish_trials`)."""
+        return self.polish_trials if self.reflex_trials is None else self.reflex_trials
 
     @property
     def reflex_layout(self) -> SensorLayout:

@@ -26,7 +26,7 @@ left alone:
   then records that layout and is replayed under it. Under ``"distance"`` another range first
   scales the sensor weights by the ratio of the ranges (a clear sensor reads the range), so
   free space is unchanged;
-* each CMA-ES generation scores its candidates on ``polish_trials`` common training trials,
+* each CMA-ES generation scores its candidates on ``reflex_trials`` common training trials,
   drawn afresh, a share ``reflex_blocked`` of them with the box in the way: in the straight
   path of the hand (:func:`~oscar_kit.evolution.trials.box_in_the_way`), or, with
   ``reflex_blocked_rule="start_collides"``, where the start network collides (in full-arm
@@ -119,9 +119,9 @@ class Reflex(Polish):
     """The reflex search of one primary network (see the module docstring).
 
     Args:
-        config: The run's settings (``reflex_*`` fields; ``polish_trials``,
-            ``polish_select_trials`` and ``polish_select_every`` size it, and
-            ``polish_popsize`` unless ``reflex_popsize`` is set).
+        config: The run's settings (``reflex_*`` fields; ``polish_select_trials`` and
+            ``polish_select_every`` size it, and ``polish_trials`` and ``polish_popsize``
+            unless ``reflex_trials`` and ``reflex_popsize`` are set).
         runner: The run's trial runner (its back-end runs the candidates; another layout
             gets its own runner on the same back-end).
         start: The network to teach (after the polish if the run has one).
@@ -231,7 +231,7 @@ class Reflex(Polish):
         )
 
     def trials(self, generation: int) -> TrialSet:
-        """``polish_trials`` training trials of a generation: the first ``reflex_blocked``
+        """``reflex_trials`` training trials of a generation: the first ``reflex_blocked``
         share with the box in the way, the rest natural draws.
 
         Candidate ``j`` is drawn from its own generator ``(seed, 8, generation, j)`` (so the
@@ -250,7 +250,9 @@ class Reflex(Polish):
             return sample_trials(self.runner.robot, paper_targets().train, rngs, self.runner)
 
         what = "with the box in the way (reflex_blocked)"
-        return draw_with_share(draw, cfg.polish_trials, cfg.reflex_blocked, self._in_the_way, what)
+        return draw_with_share(
+            draw, cfg.reflex_trial_count, cfg.reflex_blocked, self._in_the_way, what
+        )
 
     def _in_the_way(self, pool: TrialSet) -> npt.NDArray[np.bool_]:
         """Which trials of ``pool`` have the box in the way (``reflex_blocked_rule``): in the

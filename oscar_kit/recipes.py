@@ -334,8 +334,11 @@ RECIPES: dict[str, Recipe] = {
                         "full_step_at",
                         1.0,
                         "paper",
-                        "full-arm mode keeps the paper's decoding: 0.8 was measured in hand "
-                        "mode only.",
+                        "full-arm mode keeps the paper's decoding for now: 0.8 gained +2.6 +- "
+                        "4.5 points within 10 cm on validation over 10 paired full-arm runs "
+                        "(8 of 10; collisions -0.3), but adopting it means evolving the "
+                        "full-arm reproduction and its shipped controllers again "
+                        "(docs/sensor_layouts.md).",
                     ),
                 ),
             ),

@@ -224,8 +224,10 @@ _DEFAULT_KNOBS = _replace(
         "magnitude times the limit, a sigmoid that never reaches the full step, so the "
         "networks never took it on the long turns): over 10 runs paired with the paper's "
         "decoding, +1.7 +- 2.2 points within 10 cm on the validation protocol (85.2 +- 2.0% "
-        "vs 83.5 +- 1.8%; 7 of 10 runs gaining), collisions +0.1 +- 1.0 points; hand mode "
-        "(docs/recipes.md).",
+        "vs 83.5 +- 1.8%; 7 of 10 runs gaining), collisions +0.1 +- 1.0 points, in hand mode "
+        "(docs/recipes.md); in full-arm mode, over 10 runs from scratch paired likewise, "
+        "+2.6 +- 4.5 points (74.1 +- 2.9% vs 71.5 +- 3.0%; 8 of 10 gaining), collisions "
+        "-0.3 +- 1.0 (docs/sensor_layouts.md).",
     ),
 )
 
@@ -329,16 +331,6 @@ RECIPES: dict[str, Recipe] = {
                         "instead of 300 (behind the 600-generation reflex's primaries) from "
                         "1.07 to 1.00 cm (58.2% -> 61.0%), every run gaining at both steps; "
                         "about 24 min a run (docs/sensor_layouts.md).",
-                    ),
-                    Knob(
-                        "full_step_at",
-                        1.0,
-                        "paper",
-                        "full-arm mode keeps the paper's decoding for now: 0.8 gained +2.6 +- "
-                        "4.5 points within 10 cm on validation over 10 paired full-arm runs "
-                        "(8 of 10; collisions -0.3), but adopting it means evolving the "
-                        "full-arm reproduction and its shipped controllers again "
-                        "(docs/sensor_layouts.md).",
                     ),
                 ),
             ),

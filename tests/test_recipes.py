@@ -59,11 +59,12 @@ def test_default_recipe_and_overrides() -> None:
     assert full_arm_secondary.sensors == "paper_camera"
     arm = recipe_config("default", sensors="arm")
     assert arm.sensors == "arm" and arm.reflex_sensors is None and arm.reflex_generations
-    # The full step at a magnitude of 0.8: the hand-mode primary only (measured there); the
-    # secondaries and full-arm mode keep the paper's decoding, as does the paper's recipe.
-    assert hand.full_step_at == 0.8
+    # The full step at a magnitude of 0.8: the primaries of both modes (measured in each); the
+    # secondaries keep the paper's decoding, as does the paper's recipe.
+    assert hand.full_step_at == 0.8 and default.full_step_at == 0.8
     assert secondary.full_step_at == 1.0 and full_arm_secondary.full_step_at == 1.0
-    assert default.full_step_at == 1.0 and recipe_config("paper").full_step_at == 1.0
+    assert recipe_config("paper").full_step_at == 1.0
+    assert recipe_config("paper", mode="full_arm").full_step_at == 1.0
 
 
 def test_every_knob_is_labelled_and_explained() -> None:

@@ -41,9 +41,10 @@ def test_shipped_controllers_and_provenance() -> None:
                 (".venv/bin/oscar-kit evolve", ".venv/bin/oscar-kit reproduce", "oscar-kit ")
             )
             assert net.joint_limits == "saturate"
+            if stage == "primary":
+                _assert_default_recipe_primary(meta, mode)
             if (stage, mode) == ("primary", "hand"):
                 assert command == f"oscar-kit sweep (variant fs08, seed {meta['seed']})"
-                _assert_default_recipe_primary(meta)
             else:
                 # Evolved with the default recipe, under saturating limits.
                 assert "recipe default" in command
@@ -51,9 +52,9 @@ def test_shipped_controllers_and_provenance() -> None:
             assert len(meta["provenance"]["git"]) == 40 and meta["provenance"]["oscar_kit_version"]
 
 
-def _assert_default_recipe_primary(meta: dict) -> None:
-    """The settings a hand primary records are those of the ``default`` recipe."""
-    want = get_recipe("default").settings("primary", "hand")
+def _assert_default_recipe_primary(meta: dict, mode: str) -> None:
+    """The settings a shipped primary records are those of the ``default`` recipe."""
+    want = get_recipe("default").settings("primary", mode)
     for key in ("joint_limits", "input_scale", "output_scale", "full_step_at"):
         assert meta[key] == want[key], key
     assert meta["polish"]["polish_generations"] == want["polish_generations"]
@@ -61,9 +62,10 @@ def _assert_default_recipe_primary(meta: dict) -> None:
         assert meta["reflex"][key] == want[key], key
 
 
-def test_secondary_hand_ran_behind_the_shipped_primary() -> None:
-    primary = ok.load_pretrained("primary", "hand")
-    secondary = ok.load_pretrained("secondary", "hand")
+@pytest.mark.parametrize("mode", ["hand", "full_arm"])
+def test_secondary_ran_behind_the_shipped_primary(mode) -> None:
+    primary = ok.load_pretrained("primary", mode)
+    secondary = ok.load_pretrained("secondary", mode)
     assert secondary.metadata["primary_digest"] == network_digest(primary)
     assert secondary.metadata["seed"] == primary.metadata["seed"]
 
@@ -110,10 +112,10 @@ def test_full_arm_controllers_on_the_full_protocol(robot) -> None:
     assert ok.load_pretrained("primary", "full_arm").layout.name == "paper_camera"
     assert ok.load_pretrained("secondary", "full_arm").layout.name == "paper_camera"
     primary = ok.evaluate(ok.load_pretrained("primary", "full_arm"), mode="full_arm", robot=robot)
-    assert primary.pct_within_10cm == pytest.approx(70.528, abs=1e-3)
+    assert primary.pct_within_10cm == pytest.approx(74.106, abs=1e-3)
     assert primary.pct_collision == pytest.approx(15.332, abs=1e-3)
-    assert primary.mean_final_distance_cm == pytest.approx(21.783, abs=1e-3)
+    assert primary.mean_final_distance_cm == pytest.approx(19.357, abs=1e-3)
     both = ok.evaluate(pretrained_two_stage("full_arm"), mode="full_arm", robot=robot, max_moves=80)
-    assert both.pct_within_10cm == pytest.approx(74.446, abs=1e-3)
-    assert both.pct_within_1cm == pytest.approx(43.612, abs=1e-3)
-    assert both.mean_final_distance_cm == pytest.approx(18.249, abs=1e-3)
+    assert both.pct_within_10cm == pytest.approx(78.365, abs=1e-3)
+    assert both.pct_within_1cm == pytest.approx(51.789, abs=1e-3)
+    assert both.mean_final_distance_cm == pytest.approx(15.545, abs=1e-3)

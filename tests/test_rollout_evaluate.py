@@ -55,8 +55,8 @@ def test_a_noisy_report_equals_serial(robot) -> None:
 @pytest.mark.parametrize("mode", ["hand", "full_arm"])
 def test_two_stage_report_equals_serial(robot, mode) -> None:
     primary, secondary = ok.load_pretrained("primary", mode), ok.load_pretrained("secondary", mode)
-    if mode == "hand":  # a pair whose stages decode their magnitudes differently
-        assert (primary.rules.full_step_at, secondary.rules.full_step_at) == (0.8, 1.0)
+    # In both modes a pair whose stages decode their magnitudes differently.
+    assert (primary.rules.full_step_at, secondary.rules.full_step_at) == (0.8, 1.0)
     fast = evaluate_networks(primary, secondary, mode=mode, robot=robot)
     slow = ok.evaluate(pretrained_two_stage(mode), mode=mode, robot=robot, max_moves=80)
     _compare(fast, slow)

@@ -224,6 +224,17 @@ class ControllerNetwork:
         weights = np.concatenate([a, b.T], axis=1)
         return cls(labels, weights, stage, meta)
 
+    def dense(self) -> ControllerNetwork:
+        """The same network with one gene per unit (labels ``0..inputs+6`` in order, each
+        weight the sum of the genes of that label, 0 where SANE made no connection): it
+        computes exactly what this one does, and a search over its weights may use every
+        connection."""
+        w_in, w_out = decode_neurons(self.labels, self.weights, self.n_inputs)
+        d = ControllerNetwork.from_matrices(w_in, w_out, self.stage, self.metadata)
+        return ControllerNetwork(
+            d.labels, d.weights, self.stage, self.metadata, self.input_scale, self.output_scale
+        )
+
     @property
     def step_limit_deg(self) -> float:
         """The stage's step limit [deg]."""

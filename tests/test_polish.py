@@ -233,3 +233,31 @@ def test_the_polish_penalty_costs_each_candidate_its_collided_share(robot, tmp_p
     assert reflex.penalty == 0.75
     with pytest.raises(InvalidArgument, match="polish_penalty must be a finite number >= 0"):
         _config(polish_penalty=-1.0)
+
+
+def test_the_dense_polish_starts_from_the_same_network_and_may_grow_connections(robot, tmp_path):
+    """``polish_dense`` writes the start network with one gene per unit: the same weight
+    matrices (so the same first selection score), every weight a search coordinate, the
+    connections SANE left out at 0; the polished network may use them."""
+    result = EvolutionRun(
+        _config(polish_dense=True), tmp_path / "run", robot=robot, progress=False
+    ).run()
+    sane = ControllerNetwork.load(tmp_path / "run" / "sane_best.npz")
+    run = EvolutionRun(_config(), tmp_path / "other", robot=robot, progress=False)
+    sparse = Polish(_config(), run.runner, sane, run.fitness, tmp_path / "a")
+    dense = Polish(_config(polish_dense=True), run.runner, sane, run.fitness, tmp_path / "b")
+    n_units = sane.n_inputs + 7
+    assert dense.start_point().size == 16 * n_units
+    assert sparse.start_point().size == sane.weights.size < 16 * n_units
+    np.testing.assert_array_equal(dense.start.w_in, sane.w_in)
+    np.testing.assert_array_equal(dense.start.w_out, sane.w_out)
+    assert dense.select_score(dense.start_point()) == sparse.select_score(sparse.start_point())
+    # Units no gene of a neuron names start at exactly 0 in the dense start.
+    missing = np.array([[u not in row for u in range(n_units)] for row in sane.labels])
+    assert missing.any(), "SANE's network uses every connection: the test would see nothing"
+    assert np.all(dense.start.weights[missing] == 0.0)
+    assert result.best.labels.shape == (16, n_units)
+    assert result.best.metadata["polish"]["kept_generation"] > 0, "the polish kept its start"
+    assert np.any(result.best.weights[missing] != 0.0)
+    with pytest.raises(InvalidArgument, match="polish_dense must be True or False"):
+        _config(polish_dense="yes")

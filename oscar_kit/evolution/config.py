@@ -51,6 +51,7 @@ POLISH_KNOBS = (
     "polish_far",
     "polish_far_moves",
     "polish_penalty",
+    "polish_dense",
 )
 #: The reflex stage's own settings (:mod:`oscar_kit.evolution.reflex`; it is sized by the
 #: polish's trial, population and selection settings).
@@ -92,6 +93,7 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "polish_far": 0.0,
     "polish_far_moves": 25,
     "polish_penalty": 0.0,
+    "polish_dense": False,
     "reflex_generations": 0,
     "reflex_sensors": None,
     "reflex_blocked": 0.5,
@@ -256,6 +258,11 @@ class EvolutionConfig:
             of collided trials times this), on top of the run's own fitness rule, which SANE
             shares (*beyond the paper*; 0: the run's fitness alone). The reflex keeps its own
             ``reflex_penalty``.
+        polish_dense: Polish every one of the network's 16 x (inputs + 7) weights, not only
+            the connections SANE chose: the start network is written with one gene per unit
+            (absent connections at weight 0, repeated labels summed; the same network), so
+            CMA-ES may also grow connections SANE left out (*beyond the paper*, whose networks
+            keep SANE's connections; False: SANE's connections only).
         reflex_generations: After SANE (and the polish, if any), teach the primary to avoid
             for this many CMA-ES generations on its sensor-to-hidden weights alone, with its
             behaviour in free space held fixed (:mod:`oscar_kit.evolution.reflex`; *beyond the
@@ -322,6 +329,7 @@ class EvolutionConfig:
     polish_far: float = 0.0
     polish_far_moves: int = 25
     polish_penalty: float = 0.0
+    polish_dense: bool = False
     reflex_generations: int = 0
     reflex_sensors: str | None = None
     reflex_blocked: float = 0.5
@@ -395,6 +403,8 @@ class EvolutionConfig:
                 f"common_trials must be True or False, got {self.common_trials!r}"
             )
         check_choice("select_on rule", self.select_on, SELECT_ON)
+        if not isinstance(self.polish_dense, bool):
+            raise InvalidArgument(f"polish_dense must be True or False, got {self.polish_dense!r}")
         if not isinstance(self.collision_voids, bool):
             raise InvalidArgument(
                 f"collision_voids must be True or False, got {self.collision_voids!r}"

@@ -128,7 +128,8 @@ class Polish:
     Args:
         config: The run's settings (``polish_*`` fields, fitness rule, stage, seed).
         runner: The run's trial runner (its back-end runs the candidates).
-        start: The network to polish (its labels stay; its weights are the start point).
+        start: The network to polish (its labels stay, or, with ``polish_dense``, it is
+            written with one gene per unit first; its weights are the start point).
         fitness: Per-network fitness of outcomes with ``n`` rows per network, as the run's
             (:meth:`~oscar_kit.evolution.run.EvolutionRun.fitness` for ``n`` trials).
         out_dir: Where the checkpoint is written (and read on resume).
@@ -141,6 +142,8 @@ class Polish:
     checkpoint = CHECKPOINT
     #: The random stream of CMA-ES's own seed.
     stream = _STREAM_POLISH
+    #: Whether ``polish_dense`` applies (the reflex searches its own columns instead).
+    takes_dense = True
 
     def __init__(
         self,
@@ -154,7 +157,7 @@ class Polish:
             raise InvalidArgument(f"{self.name} needs {self.name}_generations >= 1")
         self.config = config
         self.runner = runner
-        self.start = start
+        self.start = start.dense() if config.polish_dense and self.takes_dense else start
         self.fitness = fitness
         self.path = out_dir / self.checkpoint
         self._select = selection_trials(config, runner)

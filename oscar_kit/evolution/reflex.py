@@ -133,6 +133,7 @@ class Reflex(Polish):
     description = "reflex (CMA-ES)"
     checkpoint = CHECKPOINT
     stream = _STREAM_REFLEX
+    takes_dense = False
 
     def __init__(
         self,

@@ -99,6 +99,26 @@ def decode_neurons(
     return np.ascontiguousarray(w_in), np.ascontiguousarray(w_out)
 
 
+def widen_labels(labels: IntArray, network: SensorLayout, layout: SensorLayout) -> IntArray:
+    """SANE gene labels of networks reading ``network``, relabelled for ``layout``, a layout
+    that :meth:`~oscar_kit.world.layout.SensorLayout.extends` it: the offsets' and the
+    sensors' labels stay, every later one (further inputs, then the outputs) moves past the
+    added sensors. The networks are the same; the added sensors have no connections.
+
+    Raises:
+        InvalidArgument: ``layout`` does not extend ``network``.
+    """
+    if not layout.extends(network):
+        raise InvalidArgument(
+            f"sensor layout {layout.name!r} does not extend {network.name!r} (its sites first, "
+            "with the same range, reading and further inputs): a network of one cannot be "
+            "relabelled for the other"
+        )
+    labels = np.asarray(labels, dtype=np.int64)
+    shift = layout.n_inputs - network.n_inputs
+    return np.where(labels >= network.sensor_columns.stop, labels + shift, labels)
+
+
 def network_digest(net: ControllerNetwork) -> str:
     """A SHA-256 digest of a network's genes, stage and scales (what it computes), e.g. to
     tell whether the primary a secondary was evolved after is still the same."""
@@ -385,4 +405,5 @@ __all__ = [
     "decode_neurons",
     "forward",
     "sigmoid",
+    "widen_labels",
 ]

@@ -333,6 +333,71 @@ def test_secondary_refuses_reflex_and_a_primary_of_other_sensors(robot, tmp_path
     EvolutionRun(ok, tmp_path / "run", robot=robot, progress=False).close()
 
 
+def test_layouts_that_extend_another() -> None:
+    """The arm layout reads the hand-frame six first, then its rings; no other pair qualifies
+    (another frame, range, reading, or the same layout)."""
+    arm, camera = get_layout("arm_camera"), get_layout("paper_camera")
+    assert arm.extends(camera) and arm.replace(noise_cm=1.0).extends(camera)
+    assert not camera.extends(arm) and not camera.extends(camera)
+    assert not arm.extends(get_layout("paper"))  # the world-axis six are other sensors
+    assert not arm.replace(range_m=0.2).extends(camera)
+    assert not arm.extends(get_layout("paper_proximity"))
+
+
+def test_widened_labels_are_the_same_network() -> None:
+    """Relabelled for a layout that extends its own, a network's weight matrices are its own
+    with zero columns for the added sensors (what growing its inputs gives), and it computes
+    on the wider observation what it computed on its own inputs."""
+    from oscar_kit.evolution.reflex import grown_inputs
+    from oscar_kit.network import decode_neurons, widen_labels
+
+    camera, arm = get_layout("paper_camera"), get_layout("arm_camera")
+    rng = np.random.default_rng(3)
+    labels = rng.integers(0, camera.n_inputs + 7, size=(4, 16, 12))
+    weights = rng.normal(size=labels.shape)
+    w_in, w_out = decode_neurons(labels, weights, camera.n_inputs)
+    wide_in, wide_out = decode_neurons(widen_labels(labels, camera, arm), weights, arm.n_inputs)
+    np.testing.assert_array_equal(wide_out, w_out)
+    np.testing.assert_array_equal(wide_in[..., 9:], 0.0)
+    for i in range(len(labels)):
+        np.testing.assert_array_equal(wide_in[i], grown_inputs(w_in[i], camera, arm))
+    x = rng.uniform(0.0, 10.0, size=(20, arm.n_inputs))
+    np.testing.assert_allclose(
+        forward(wide_in[0], wide_out[0], x), forward(w_in[0], w_out[0], x[:, :9]), atol=1e-12
+    )
+    with pytest.raises(InvalidArgument, match="does not extend 'paper_camera'"):
+        widen_labels(labels, camera, get_layout("paper"))
+
+
+def test_a_secondary_reads_its_own_sensors_of_a_wider_primary(robot, tmp_path) -> None:
+    """Behind a primary reading the arm layout, a secondary stage on the hand-frame six runs
+    its trials under the primary's layout and saves networks of that layout whose rings are
+    unconnected; it resumes to the same result."""
+    path = tmp_path / "primary.npz"
+    _network(8, "arm_camera").save(path)
+    changes = {"stage": "secondary", "primary_path": str(path), "reflex_generations": 0}
+    settings = {"sensors": "paper_camera", "polish_generations": 0, **changes}
+    cfg = _config(generations=3, **settings)
+    run = EvolutionRun(cfg, tmp_path / "run", robot=robot, progress=False)
+    assert run.runner.rules.sensors.name == "arm_camera" and cfg.params.n_units == 16
+    best = run.run().best
+    assert (best.layout.name, best.n_inputs) == ("arm_camera", 17)
+    assert best.metadata["evolved_sensors"]["name"] == "paper_camera"
+    np.testing.assert_array_equal(best.w_in[:, 9:], 0.0)
+    assert np.abs(best.w_in[:, :9]).sum() > 0.0
+    first = EvolutionRun(_config(generations=2, **settings), tmp_path / "resumed", progress=False)
+    first.run()
+    resumed = EvolutionRun(cfg, tmp_path / "resumed", robot=robot, progress=False).run(resume=True)
+    np.testing.assert_array_equal(resumed.best.labels, best.labels)
+    np.testing.assert_array_equal(resumed.best.weights, best.weights)
+    # A polish over every input would connect the rings: refused.
+    with pytest.raises(InvalidArgument, match="use polish_dense=false"):
+        EvolutionRun(_config(polish_dense=True, **settings), tmp_path / "dense", progress=False)
+    # The world-axis six are not the first of the arm layout: refused as before.
+    with pytest.raises(InvalidArgument, match="evolve the secondary with sensors='arm_camera'"):
+        EvolutionRun(_config(sensors="paper", **changes), tmp_path / "paper", progress=False)
+
+
 def test_two_stages_of_other_sensors_are_refused(robot) -> None:
     """A primary whose reflex turned its sensors runs with a secondary of the same sensors
     only: both the controller and the batched protocol say so (a network is never read under

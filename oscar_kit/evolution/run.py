@@ -19,7 +19,6 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.controller import PRIMARY_STEP_DEG
 from oscar_kit.errors import (
     FileFormatError,
     InvalidArgument,
@@ -41,6 +40,7 @@ from oscar_kit.evolution.trials import (
     run_scenes,
     test_trials,
     training_trials,
+    trial_rules,
     validation_trials,
 )
 from oscar_kit.files import (
@@ -51,7 +51,7 @@ from oscar_kit.files import (
     read_npz_meta,
     temporary_path,
 )
-from oscar_kit.network import ControllerNetwork, decode_neurons, network_digest
+from oscar_kit.network import ControllerNetwork, decode_neurons, network_digest, widen_labels
 from oscar_kit.reach.rules import same_sensors
 from oscar_kit.robot import Oscar6
 from oscar_kit.rollout import BatchedBackend, RolloutBackend
@@ -207,19 +207,24 @@ class EvolutionRun:
             self.primary = ControllerNetwork.load(config.primary_path)
             if self.primary.stage != "primary":
                 raise InvalidArgument(f"{config.primary_path!r} is a {self.primary.stage} network")
-            theirs, mine = self.primary.layout, config.layout
-            if not same_sensors(theirs, mine):
-                raise InvalidArgument(
-                    f"the primary {config.primary_path!r} reads sensor layout {theirs.name!r}; "
-                    f"the secondary stage runs it under its own sensors {mine.name!r}: evolve "
-                    f"the secondary with sensors={theirs.name!r}"
-                )
+        rules = trial_rules(config, self.primary)
+        #: The layout the run's trials read: the run's own, or a secondary's primary's that
+        #: extends it (SANE then evolves over the run's own inputs, and each network is
+        #: relabelled for this layout: the same network, the added sensors unconnected).
+        self.layout = rules.sensors
+        self._widened = not same_sensors(self.layout, config.layout)
+        if self._widened and config.polish_dense:
+            raise InvalidArgument(
+                f"polish_dense searches every input's weight, but this secondary reads only "
+                f"its own sensors {config.layout.name!r} of its primary's layout "
+                f"{self.layout.name!r}: use polish_dense=false, or sensors={self.layout.name!r}"
+            )
         self.backend = make_run_backend(config, self.robot)
         #: The run after its last finished generation (what Ctrl-C checkpoints).
         self._progress: _Progress | None = None
         self.runner = TrialRunner(
             self.robot,
-            config.rules.replace(step_limit_deg=PRIMARY_STEP_DEG),
+            rules,
             self.primary,
             self.backend,
             config.scenes,
@@ -232,13 +237,19 @@ class EvolutionRun:
         )
 
     # ------------------------------------------------------------------ pieces
+    def _labels(self, labels: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+        """SANE's gene labels for the layout the trials read (:attr:`layout`)."""
+        if not self._widened:
+            return labels
+        return widen_labels(labels, self.config.layout, self.layout)
+
     def _network(self, batch: GenomeBatch, index: int) -> ControllerNetwork:
         cfg = self.config
         return ControllerNetwork(
-            batch.labels[index],
+            self._labels(batch.labels[index]),
             batch.weights[index],
             cfg.stage,
-            {"sensors": cfg.layout.to_dict(), "mode": cfg.mode, "max_moves": cfg.max_moves},
+            {"sensors": self.layout.to_dict(), "mode": cfg.mode, "max_moves": cfg.max_moves},
             cfg.input_scale,
             cfg.output_scale,
         )
@@ -248,7 +259,9 @@ class EvolutionRun:
         each; network ``i``'s trials are rows ``i * k .. i * k + k - 1``)."""
         cfg = self.config
         k = cfg.trials_per_network
-        w_in, w_out = decode_neurons(batch.labels, batch.weights, cfg.layout.n_inputs)
+        w_in, w_out = decode_neurons(
+            self._labels(batch.labels), batch.weights, self.layout.n_inputs
+        )
         w_in = w_in * cfg.input_scale if cfg.input_scale != 1.0 else w_in
         w_out = w_out * cfg.output_scale if cfg.output_scale != 1.0 else w_out
         w_in, w_out = (np.repeat(w_in, k, axis=0), np.repeat(w_out, k, axis=0))
@@ -397,7 +410,8 @@ class EvolutionRun:
             "mode": self.config.mode,
             "max_moves": self.config.max_moves,
             "joint_limits": self.config.joint_limits,
-            "sensors": self.config.layout.to_dict(),
+            "sensors": self.layout.to_dict(),
+            **({"evolved_sensors": self.config.layout.to_dict()} if self._widened else {}),
             "input_scale": self.config.input_scale,
             "output_scale": self.config.output_scale,
             **({"full_step_at": c} if (c := self.config.full_step_at) != 1.0 else {}),

@@ -19,7 +19,7 @@ from oscar_kit.errors import (
 from oscar_kit.evolution.config import EvolutionConfig
 from oscar_kit.ik import ElbowArmIK
 from oscar_kit.network import ControllerNetwork
-from oscar_kit.reach.rules import ReachRules
+from oscar_kit.reach.rules import ReachRules, same_sensors
 from oscar_kit.robot import Oscar6
 from oscar_kit.rollout import BatchedBackend, RolloutBackend, TrialBatch, run_secondary
 from oscar_kit.scene import Scene, paper_scenes
@@ -358,6 +358,34 @@ def training_trials(
     return sample_trials(robot, paper_targets().train, rngs, runner)
 
 
+def trial_rules(config: EvolutionConfig, primary: ControllerNetwork | None) -> ReachRules:
+    """The rules of a run's trials, at the primary's step limit: the run's own, except that a
+    secondary stage behind a primary whose layout
+    :meth:`~oscar_kit.world.layout.SensorLayout.extends` the stage's sensors runs under the
+    primary's layout (a two-stage controller reads one layout), with the run's noise
+    settings; its networks read the first of those sensors, their own
+    (:func:`~oscar_kit.network.widen_labels`).
+
+    Raises:
+        InvalidArgument: The primary reads another layout, not one that extends the run's.
+    """
+    rules = config.rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
+    if config.stage != "secondary" or primary is None:
+        return rules
+    theirs, mine = primary.layout, config.layout
+    if same_sensors(theirs, mine):
+        return rules
+    if not theirs.extends(mine):
+        raise InvalidArgument(
+            f"the primary {config.primary_path!r} reads sensor layout {theirs.name!r}; the "
+            f"secondary stage runs it under its own sensors {mine.name!r}, or under the "
+            f"primary's if that layout reads the stage's sensors first: evolve the secondary "
+            f"with sensors={theirs.name!r}, or with a layout whose sites are the first of it"
+        )
+    noise = {k: getattr(mine, k) for k in ("noise_cm", "dropout", "seed", "noise_when_clear")}
+    return rules.replace(sensors=theirs.without_noise().replace(**noise))
+
+
 #: A worker's trial runner for the run it last served: (key, runner).
 _WORKER_RUNNER: list[tuple[str, TrialRunner]] = []
 
@@ -403,7 +431,7 @@ def _worker_runner(
     if primary is not None:
         key += primary.labels.tobytes().hex() + primary.weights.tobytes().hex()
     if not _WORKER_RUNNER or _WORKER_RUNNER[0][0] != key:
-        rules = config.rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
+        rules = trial_rules(config, primary)
         _WORKER_RUNNER[:] = [
             (key, TrialRunner(backend.robot, rules, primary, backend, config.scenes))
         ]

@@ -311,6 +311,19 @@ class SensorLayout:
             bias_input=False,
         )
 
+    def extends(self, other: SensorLayout) -> bool:
+        """Whether this layout reads everything ``other`` does and more sensors after it:
+        ``other``'s sites first, then further ones, with the same range, reading, offset cap
+        and further inputs (names and noise aside). A network of ``other`` then reads its own
+        inputs here, with the added sensors' columns after its sensors
+        (:func:`oscar_kit.network.widen_labels`)."""
+        n = len(other.sites)
+        if len(self.sites) <= n or self.sites[:n] != other.sites:
+            return False
+        return replace(self.without_noise(), name=other.name, sites=other.sites) == (
+            other.without_noise()
+        )
+
     def replace(self, **changes: Any) -> SensorLayout:
         """This layout with some settings changed (e.g. ``noise_cm=1.0, dropout=0.05``)."""
         return replace(self, **changes)

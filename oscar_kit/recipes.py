@@ -302,8 +302,13 @@ RECIPES: dict[str, Recipe] = {
                         "sensors",
                         "paper_camera",
                         "within the paper",
-                        "the secondary reads the sensors in the frame the primary's reflex "
-                        "turned them to (a two-stage controller runs both under one layout).",
+                        "the secondary reads the six hand sensors in the frame the primary's "
+                        "reflex turned them to. Behind a full-arm primary whose reflex grew the "
+                        "arm layout's rings in, it runs under that layout (a two-stage "
+                        "controller reads one) and reads only the six, the rings unconnected: "
+                        "over 3 runs it ends 0.76 +- 0.40 cm from the target where the primary "
+                        "ended within 10 cm (62.4% of all trials within 1 cm); evolved to read "
+                        "the rings as well, 1.69 +- 0.56 cm (34.2%) (docs/sensor_layouts.md).",
                     ),
                     Knob("reflex_generations", 0, "paper", "the reflex is a primary stage."),
                     Knob(
@@ -330,7 +335,8 @@ RECIPES: dict[str, Recipe] = {
                         "the validation protocol (within 1 cm: 28.6% -> 53.4%), and 600 "
                         "instead of 300 (behind the 600-generation reflex's primaries) from "
                         "1.07 to 1.00 cm (58.2% -> 61.0%), every run gaining at both steps; "
-                        "about 24 min a run (docs/sensor_layouts.md).",
+                        "a secondary run takes about 15 min with two side by side "
+                        "(docs/sensor_layouts.md).",
                     ),
                 ),
             ),
@@ -347,17 +353,40 @@ RECIPES: dict[str, Recipe] = {
                         "validation protocol, every run gaining (docs/sensor_layouts.md).",
                     ),
                     Knob(
-                        "reflex_generations",
-                        600,
+                        "reflex_sensors",
+                        "arm_camera",
                         "beyond the paper",
-                        "600 reflex generations after the polish in full-arm mode (1,000 in "
-                        "hand mode), the sensors turned to the hand frame as in hand mode "
-                        "(both stages then read them there): over the same 5 runs, 300 "
-                        "generations took collisions on the validation protocol from 22.8% to "
-                        "19.9% and reaching from 67.1% to 68.7%, every run gaining in both; "
-                        "600 instead of 300 took them to 17.8% and 69.7%, no run losing (test: "
-                        "21.6% -> 18.5% -> 17.2% collisions; DLS: 22.0%); about 6 min more a "
-                        "run (docs/sensor_layouts.md).",
+                        "in full-arm mode the reflex grows the arm layout's forearm rings into "
+                        "the network beside the hand's six sensors, turned to the hand frame "
+                        "(the paper's section 6 puts sensors along the arm as its next step): "
+                        "with the two knobs below, over 10 runs paired with the recipe's "
+                        "paper_camera reflex, collisions on the validation protocol fell by "
+                        "3.0 +- 0.6 points (17.6% -> 14.6%; test 17.0% -> 14.1%), every run "
+                        "gaining, reaching unchanged (docs/sensor_layouts.md).",
+                    ),
+                    Knob(
+                        "reflex_blocked_rule",
+                        "start_collides",
+                        "beyond the paper",
+                        "the reflex's blocked trials are those where the network before it "
+                        "collides with any link, not only those with the box in the hand's "
+                        "path: the rings can only learn on trials where the forearm hits. "
+                        "Either change alone, at 300 generations, measured nothing "
+                        "(docs/sensor_layouts.md).",
+                    ),
+                    Knob(
+                        "reflex_generations",
+                        1200,
+                        "beyond the paper",
+                        "1,200 reflex generations after the polish in full-arm mode (1,000 in "
+                        "hand mode): with the paper's six sensors turned to the hand frame, "
+                        "over 5 runs, paired, 300 generations took collisions on the "
+                        "validation protocol from 22.8% to 19.9% and 600 to 17.8%, reaching "
+                        "rising; 1,200 gained nothing more with them (3 runs). With the arm "
+                        "layout (reflex_sensors; 224 sensor weights instead of 96) 600 were mixed "
+                        "(-1.2 +- 1.9 points of collisions over 5 runs) and 1,200 lowered "
+                        "them in every run; about 13 min more a run than 600 "
+                        "(docs/sensor_layouts.md).",
                     ),
                 ),
             ),

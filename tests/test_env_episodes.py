@@ -91,7 +91,12 @@ def _run_env(env, task, controller, seed: int, placement: int, split: str) -> di
 
 def _rules(controller, mode: str, step_limit_deg: float, max_moves: int) -> ok.ReachRules:
     """A network's own recorded rules (its sensors, its decoding of the magnitudes:
-    ``full_step_at``), else the task's under saturating limits."""
+    ``full_step_at``); a two-stage controller's, its primary's, at the pair's move budget and
+    with the paper's decoding (the controller decodes its stages' magnitudes itself and its
+    moves are sent as fractions of the step limit); else the task's under saturating
+    limits."""
+    if isinstance(controller, TwoStageController) and controller.rules is not None:
+        return controller.rules.replace(max_moves=max_moves, full_step_at=1.0)
     if isinstance(controller, ok.ControllerNetwork):
         rules = controller.rules
         assert (rules.mode, rules.step_limit_deg, rules.max_moves) == (

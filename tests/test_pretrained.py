@@ -7,7 +7,9 @@ that alters them is noticed.
 
 The hand primary is run 3 of the sweep that measured ``full_step_at=0.8`` with the recipe's
 other settings (``reproduce`` read it back as its run 3); so its command names the sweep, and
-the test checks its recorded settings against the recipe instead.
+the test checks its recorded settings against the recipe instead. The full-arm primary is, in
+the same way, run 0 of the sweep that measured the arm layout's reflex
+(``docs/sensor_layouts.md``), read back by ``reproduce`` as its run 0.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ def test_shipped_controllers_and_provenance() -> None:
                 _assert_default_recipe_primary(meta, mode)
             if (stage, mode) == ("primary", "hand"):
                 assert command == f"oscar-kit sweep (variant fs08, seed {meta['seed']})"
+            elif (stage, mode) == ("primary", "full_arm"):
+                assert command == f"oscar-kit sweep (variant fa_arm1200sc, seed {meta['seed']})"
             else:
                 # Evolved with the default recipe, under saturating limits.
                 assert "recipe default" in command
@@ -60,6 +64,7 @@ def _assert_default_recipe_primary(meta: dict, mode: str) -> None:
     assert meta["polish"]["polish_generations"] == want["polish_generations"]
     for key in ("reflex_generations", "reflex_sensors", "reflex_blocked", "reflex_penalty"):
         assert meta["reflex"][key] == want[key], key
+    assert meta["reflex"]["reflex_blocked_rule"] == want.get("reflex_blocked_rule", "hand_path")
 
 
 @pytest.mark.parametrize("mode", ["hand", "full_arm"])
@@ -108,14 +113,19 @@ def test_two_stage_hand_on_the_full_protocol(robot) -> None:
 
 
 def test_full_arm_controllers_on_the_full_protocol(robot) -> None:
-    # The polished, reflex primary reads the hand-frame sensors, and so does its secondary.
-    assert ok.load_pretrained("primary", "full_arm").layout.name == "paper_camera"
-    assert ok.load_pretrained("secondary", "full_arm").layout.name == "paper_camera"
+    # The primary's reflex grew the arm layout's forearm rings into it beside the hand-frame
+    # sensors (17 inputs); its secondary runs under the same layout and reads only the six.
+    for stage in ("primary", "secondary"):
+        net = ok.load_pretrained(stage, "full_arm")
+        assert (net.layout.name, net.n_inputs) == ("arm_camera", 17)
+    secondary = ok.load_pretrained("secondary", "full_arm")
+    assert secondary.metadata["evolved_sensors"]["name"] == "paper_camera"
+    assert not secondary.w_in[:, 9:].any() and secondary.w_in[:, 3:9].any()
     primary = ok.evaluate(ok.load_pretrained("primary", "full_arm"), mode="full_arm", robot=robot)
-    assert primary.pct_within_10cm == pytest.approx(74.106, abs=1e-3)
-    assert primary.pct_collision == pytest.approx(15.332, abs=1e-3)
-    assert primary.mean_final_distance_cm == pytest.approx(19.357, abs=1e-3)
+    assert primary.pct_within_10cm == pytest.approx(74.617, abs=1e-3)
+    assert primary.pct_collision == pytest.approx(13.799, abs=1e-3)
+    assert primary.mean_final_distance_cm == pytest.approx(18.682, abs=1e-3)
     both = ok.evaluate(pretrained_two_stage("full_arm"), mode="full_arm", robot=robot, max_moves=80)
-    assert both.pct_within_10cm == pytest.approx(78.365, abs=1e-3)
-    assert both.pct_within_1cm == pytest.approx(51.789, abs=1e-3)
-    assert both.mean_final_distance_cm == pytest.approx(15.545, abs=1e-3)
+    assert both.pct_within_10cm == pytest.approx(80.409, abs=1e-3)
+    assert both.pct_within_1cm == pytest.approx(73.935, abs=1e-3)
+    assert both.mean_final_distance_cm == pytest.approx(13.873, abs=1e-3)

@@ -53,9 +53,13 @@ def test_default_recipe_and_overrides() -> None:
     assert recipe_config("default", stage="secondary", primary_path="p.npz").sensors == (
         "paper_camera"
     )
-    # Full-arm mode likewise, with a shorter reflex; both stages then read the turned sensors.
-    assert default.reflex_generations == 600 and default.sensors == "paper"
-    assert default.reflex_sensors == "paper_camera"
+    # Full-arm mode: the reflex grows the arm layout's rings in beside the turned six, trained
+    # on the trials where the links collide, for longer; the secondary reads the turned six
+    # (run under its primary's layout, whose first sensors they are).
+    assert default.reflex_generations == 1200 and default.sensors == "paper"
+    assert default.reflex_sensors == "arm_camera"
+    assert default.reflex_blocked_rule == "start_collides"
+    assert hand.reflex_blocked_rule == "hand_path"
     assert full_arm_secondary.sensors == "paper_camera"
     arm = recipe_config("default", sensors="arm")
     assert arm.sensors == "arm" and arm.reflex_sensors is None and arm.reflex_generations

@@ -222,7 +222,10 @@ class EvolutionConfig:
         sensors: The networks' sensor layout, a name in :data:`~oscar_kit.world.layout.LAYOUTS`
             (``"paper"``: the paper's six hand sensors, 9 inputs; ``"arm"``: also two rings of
             four on the forearm, 17 inputs, *beyond the paper*, its §6 next step). SANE's units
-            (``params.n_units``) follow it.
+            (``params.n_units``) follow it. A secondary stage runs under its primary's layout
+            if that layout extends this one (e.g. ``"paper_camera"`` behind an
+            ``"arm_camera"`` primary): its networks read these sensors of it, the others
+            unconnected (:func:`~oscar_kit.evolution.trials.trial_rules`).
         sensor_noise_cm: Gaussian noise on every reading [cm] (*beyond the paper*; 0: none).
         sensor_dropout: Probability that a reading is missed and reads the range (*beyond the
             paper*; 0: none).

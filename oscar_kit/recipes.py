@@ -371,7 +371,9 @@ RECIPES: dict[str, Recipe] = {
                         "the reflex's blocked trials are those where the network before it "
                         "collides with any link, not only those with the box in the hand's "
                         "path: the rings can only learn on trials where the forearm hits. "
-                        "Either change alone, at 300 generations, measured nothing "
+                        "Either change alone, at 300 generations, measured nothing; this one "
+                        "alone at 1,200 generations (the six hand sensors) measured nothing "
+                        "either, over 5 paired runs: the rings carry the gain "
                         "(docs/sensor_layouts.md).",
                     ),
                     Knob(

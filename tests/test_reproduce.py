@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ import pytest
 import oscar_kit as ok
 from oscar_kit.errors import InvalidArgument
 from oscar_kit.evaluation import validation_targets
-from oscar_kit.reproduce import select_run
+from oscar_kit.reproduce import _knobs, report_markdown, select_run
 
 
 def test_quick_reproduction(tmp_path) -> None:
@@ -106,3 +107,22 @@ def test_reproduction_on_a_generated_benchmark(tmp_path) -> None:
     assert "generated benchmark `mixed-v1`" in (out / "report.md").read_text()
     bad = subprocess.run([*cmd, "--scenes", "moon"], capture_output=True, text=True)
     assert bad.returncode == 2 and "unknown scene benchmark 'moon'" in bad.stderr
+
+
+REPORTS = sorted((Path(__file__).parent.parent / "docs" / "reproduction").rglob("results.json"))
+
+
+@pytest.mark.parametrize("results_path", REPORTS, ids=lambda p: p.parent.name)
+def test_shipped_reports_describe_the_recipes_as_they_are(results_path: Path) -> None:
+    """The shipped reproduction reports list every recipe's knobs as ``oscar_kit.recipes``
+    has them now, and each ``report.md`` holds the report its ``results.json`` renders (a
+    written note may precede it). A knob changed in the recipe without its report re-rendered
+    fails here: put ``_knobs(recipe)`` into ``results.json`` and render it again, or run the
+    reproduction again if the change alters what the report's runs measured."""
+    results = json.loads(results_path.read_text())
+    assert len(REPORTS) == 2
+    for recipe, data in results["recipes"].items():
+        assert data["knobs"] == _knobs(recipe), f"{results_path}: stale knobs of {recipe!r}"
+    written = iter((results_path.parent / "report.md").read_text().splitlines())
+    missing = [line for line in report_markdown(results).splitlines() if line not in written]
+    assert not missing, f"report.md differs from its results.json from: {missing[0]!r}"

@@ -447,6 +447,9 @@ CAMERA_PROXIMITY_LAYOUT = SensorLayout(
 #: what it hits at 5° a move (*beyond the paper*, which fixes 10 cm; ``recipes.md``).
 CAMERA_20CM_LAYOUT = PAPER_CAMERA_LAYOUT.replace(name="camera_20cm", range_m=0.20)
 CAMERA_30CM_LAYOUT = PAPER_CAMERA_LAYOUT.replace(name="camera_30cm", range_m=0.30)
+#: ``arm_camera`` seeing twice as far, the rings too: most of the whole arm's collisions are
+#: unseen at 10 cm one move before they happen (*beyond the paper*; ``sensor_layouts.md``).
+ARM_CAMERA_20CM_LAYOUT = ARM_CAMERA_LAYOUT.replace(name="arm_camera_20cm", range_m=0.20)
 
 #: The paper's six hand sensors and the three controlled joints' angles: 12 inputs (*beyond
 #: the paper*; the "extra inputs" of ``docs/recipes.md``, for the far starts).
@@ -486,6 +489,7 @@ LAYOUTS: dict[str, SensorLayout] = {
     "camera_proximity": CAMERA_PROXIMITY_LAYOUT,
     "camera_20cm": CAMERA_20CM_LAYOUT,
     "camera_30cm": CAMERA_30CM_LAYOUT,
+    "arm_camera_20cm": ARM_CAMERA_20CM_LAYOUT,
     "paper_joints": PAPER_JOINTS_LAYOUT,
     "camera_joints": CAMERA_JOINTS_LAYOUT,
     "paper_direction": PAPER_DIRECTION_LAYOUT,

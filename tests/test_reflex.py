@@ -252,6 +252,37 @@ def test_a_reflex_continues_into_a_longer_one_from_its_own_start_only(robot, tmp
         reflex(12, "short", seed=4).run()
 
 
+def test_the_reflex_keeps_its_last_mean_from_the_same_search(robot, tmp_path):
+    """``reflex_keep="last"`` keeps the last generation's CMA-ES mean of the same search. A
+    finished reflex's checkpoint serves both rules: a run switched to ``"last"`` resumes
+    without searching again and ends with the network a run from scratch keeps."""
+    best_cfg, last_cfg = _config(), _config(reflex_keep="last")
+    kept = EvolutionRun(best_cfg, tmp_path / "a", robot=robot, progress=False).run().best
+    path = tmp_path / "a" / "reflex_checkpoint.pkl"
+    state = pickle.loads(path.read_bytes())
+    assert last_cfg.extends_reflex(best_cfg.to_dict())
+    assert not last_cfg.same_reflex(best_cfg.to_dict())  # so a sweep makes its report again
+    switched = EvolutionRun(last_cfg, tmp_path / "a", robot=robot, progress=False)
+    last = switched.run(resume=True).best
+    again = pickle.loads(path.read_bytes())
+    assert again["generation"] == state["generation"] == 8
+    assert again["history"] == state["history"]  # no generation was searched again
+    fresh = EvolutionRun(last_cfg, tmp_path / "b", robot=robot, progress=False).run().best
+    np.testing.assert_array_equal(last.weights, fresh.weights)
+    np.testing.assert_array_equal(last.labels, fresh.labels)
+    polished = ControllerNetwork.load(tmp_path / "a" / "polished.npz")
+    reflex = Reflex(last_cfg, switched.runner, polished, switched.fitness, tmp_path / "a")
+    mean = reflex.network(np.asarray(state["es"].mean), {})
+    np.testing.assert_array_equal(last.weights, mean.weights)
+    meta, before = last.metadata["reflex"], kept.metadata["reflex"]
+    assert meta["reflex_keep"] == "last" and meta["kept_generation"] == 8
+    assert before["reflex_keep"] == "best"
+    assert before["kept_generation"] == state["best_generation"] == 4  # not the last
+    assert not np.array_equal(kept.weights, last.weights)
+    assert meta["selection"]["select_pct_within"] == state["history"][-1]["select_pct_within"]
+    switched.close()
+
+
 def test_final_protocol_replays_the_turned_sensors(robot, tmp_path):
     import oscar_kit as ok
 
@@ -305,6 +336,7 @@ def test_a_reflex_trained_under_noise_reads_it_and_records_the_clean_layout(robo
         ({"reflex_penalty": -1.0}, "reflex_penalty must be a finite number >= 0"),
         ({"reflex_sigma": 0.0}, "reflex_sigma must be a finite number > 0"),
         ({"reflex_generations": -1}, "reflex_generations must be an integer >= 0"),
+        ({"reflex_keep": "first"}, "reflex keep rule"),
     ],
 )
 def test_bad_reflex_settings_are_refused(robot, tmp_path, changes, message):

@@ -35,6 +35,9 @@ SelectOn = Literal["test", "validation"]
 BlockedRule = Literal["hand_path", "start_collides"]
 #: How the reflex picks its blocked trials (:attr:`EvolutionConfig.reflex_blocked_rule`).
 BLOCKED_RULES: tuple[BlockedRule, ...] = ("hand_path", "start_collides")
+KeepRule = Literal["best", "last"]
+#: Which of the reflex's search means it keeps (:attr:`EvolutionConfig.reflex_keep`).
+KEEP_RULES: tuple[KeepRule, ...] = ("best", "last")
 FitnessRule = Literal["score", "log_distance"]
 FITNESS_RULES: tuple[FitnessRule, ...] = ("score", "log_distance")
 #: The distance added to both ends of the log-distance fitness [cm].
@@ -66,7 +69,11 @@ REFLEX_KNOBS = (
     "reflex_dropout",
     "reflex_popsize",
     "reflex_trials",
+    "reflex_keep",
 )
+#: Reflex knobs that choose among the search's means without changing the search: a finished
+#: reflex's checkpoint serves every value of them.
+REFLEX_CHOICE_KNOBS = ("reflex_keep",)
 _LEGACY_DEFAULTS: dict[str, Any] = {
     "joint_limits": "end",
     "input_scale": 1.0,
@@ -104,6 +111,7 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "reflex_dropout": 0.0,
     "reflex_popsize": None,
     "reflex_trials": None,
+    "reflex_keep": "best",
 }
 
 
@@ -294,6 +302,10 @@ class EvolutionConfig:
             ``None``: ``polish_popsize``, as before this knob existed).
         reflex_trials: The reflex's common training trials per CMA-ES generation (*beyond the
             paper*; ``None``: ``polish_trials``, as before this knob existed).
+        reflex_keep: Which search mean the reflex keeps: ``"best"`` (the one with the most
+            selection trials within 10 cm without a collision, as the polish keeps) or
+            ``"last"`` (the last generation's; *beyond the paper*, as the stage). The search
+            is the same either way, so a finished reflex's checkpoint gives both.
     """
 
     stage: str = "primary"
@@ -343,6 +355,7 @@ class EvolutionConfig:
     reflex_dropout: float = 0.0
     reflex_popsize: int | None = None
     reflex_trials: int | None = None
+    reflex_keep: KeepRule = "best"
 
     def __post_init__(self) -> None:
         if self.stage not in STAGES:
@@ -385,6 +398,7 @@ class EvolutionConfig:
                 f"{self.stage} stage, got {self.polish_far!r}"
             )
         check_choice("reflex blocked-trial rule", self.reflex_blocked_rule, BLOCKED_RULES)
+        check_choice("reflex keep rule", self.reflex_keep, KEEP_RULES)
         if self.reflex_generations and self.stage != "primary":
             raise InvalidArgument(
                 "the reflex teaches primary networks: reflex_generations must be 0 for the "
@@ -465,9 +479,8 @@ class EvolutionConfig:
     def extends_reflex(self, other: dict[str, Any]) -> bool:
         """:meth:`extends_polish` for the reflex: the same polish, and the same reflex or this
         one's cut short at a selection point."""
-        return self.same_polish(other) and self._extends(
-            other, self.reflex_settings(), "reflex_generations"
-        )
+        search = {k: v for k, v in self.reflex_settings().items() if k not in REFLEX_CHOICE_KNOBS}
+        return self.same_polish(other) and self._extends(other, search, "reflex_generations")
 
     def _extends(self, other: dict[str, Any], mine: dict[str, Any], key: str) -> bool:
         theirs = {**_LEGACY_DEFAULTS, **other}

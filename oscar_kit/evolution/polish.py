@@ -177,6 +177,12 @@ class Polish:
         return self.config.polish_settings()
 
     @property
+    def keep(self) -> str:
+        """Which search mean the stage keeps: ``"best"`` (by the selection score) or
+        ``"last"`` (the last generation's; the reflex's ``reflex_keep``)."""
+        return "best"
+
+    @property
     def sigma(self) -> float:
         """CMA-ES's initial step size."""
         return self.config.polish_sigma
@@ -391,6 +397,9 @@ class Polish:
             if bar is not None:
                 bar.close()
         finished = state["generation"] >= generations
+        if finished and self.keep == "last":
+            last = np.asarray(es.mean, dtype=np.float64).copy()
+            return last, list(state["history"]), int(state["generation"]), finished
         return state["best"], list(state["history"]), int(state["best_generation"]), finished
 
 

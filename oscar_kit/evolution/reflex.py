@@ -37,7 +37,9 @@ left alone:
   kept for avoiding under the noise; it records the layout without that noise;
 * every ``polish_select_every`` generations the search's mean is scored on the polish's
   selection trials (training targets, natural draws), and the best network is kept: most
-  trials within 10 cm without a collision (the start network is a candidate too).
+  trials within 10 cm without a collision (the start network is a candidate too); with
+  ``reflex_keep="last"``, the last generation's mean is kept instead (the same search, so a
+  finished reflex's checkpoint gives either).
 
 The stage shares the polish's CMA-ES loop, checkpoints and resume (:mod:`.polish`).
 """
@@ -53,7 +55,7 @@ import numpy.typing as npt
 
 from oscar_kit.controller import BIAS_INPUT
 from oscar_kit.errors import InvalidArgument
-from oscar_kit.evolution.config import EvolutionConfig, check_reflex_layout
+from oscar_kit.evolution.config import REFLEX_CHOICE_KNOBS, EvolutionConfig, check_reflex_layout
 from oscar_kit.evolution.polish import Polish
 from oscar_kit.evolution.trials import (
     Outcomes,
@@ -184,7 +186,14 @@ class Reflex(Polish):
 
     @property
     def settings(self) -> dict[str, Any]:
-        return self.config.reflex_settings()
+        """The search's knobs (``reflex_keep`` chooses among its means and is not one)."""
+        return {
+            k: v for k, v in self.config.reflex_settings().items() if k not in REFLEX_CHOICE_KNOBS
+        }
+
+    @property
+    def keep(self) -> str:
+        return self.config.reflex_keep
 
     @property
     def sigma(self) -> float:

@@ -392,11 +392,14 @@ class EvolutionRun:
         if not finished:
             return None, search.done
         meta = dict(search.start.metadata)
+        # The kept mean's selection scores: the best so far, or (reflex_keep="last") the last.
+        scored = "best_" if search.keep == "best" else "select_"
         meta[search.name] = {
             **search.settings,
+            **({"reflex_keep": search.keep} if search.name == "reflex" else {}),
             "kept_generation": generation,
             "sane_generation": best.metadata.get("generation"),
-            "selection": {k: v for k, v in rows[-1].items() if k.startswith("best_")},
+            "selection": {k: v for k, v in rows[-1].items() if k.startswith(scored)},
         }
         return search.network(point, meta), search.done
 

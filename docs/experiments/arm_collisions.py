@@ -6,10 +6,11 @@ each collision whether the network's own sensors read anything (less than their 
 last configuration before the move that hit; split into the hand's six sensors and the rest of
 the layout (the arm layout's forearm rings). A collision no sensor sees there is *blind*: a
 network that reacts to its inputs cannot have avoided it on that move. The same readings at 15
-and 20 cm say how many of the blind ones a longer range would have seen (the sensors' rays are
-the network's, only longer), and the same layout with a ring of four more across the upper arm
-(at its middle, in its frame, as the forearm's rings) at 10 and 20 cm. Also: the move of the
-hit and the hand's distance to the target there, medians.
+and 20 cm (those beyond the network's own range) say how many of the blind ones a longer range
+would have seen (the sensors' rays are the network's, only longer), and the same layout with a
+ring of four more across the upper arm (at its middle, in its frame, as the forearm's rings)
+at its own range and at 20 cm. Also: the move of the hit and the hand's distance to the target
+there, medians.
 
 Run: ``python docs/experiments/arm_collisions.py NET.npz [NET.npz ...]`` (about a minute a
 network). Prints one JSON object (``docs/sensor_layouts.md``).
@@ -43,20 +44,22 @@ def anatomy(path: str) -> dict[str, object]:
     layout = net.layout
     world = World(robot, ok.paper_scenes())
     contacts = world.contacts(net.rules.mode)
+    # The longer ranges are those beyond the network's own (its own is read as "any").
+    longer = [r for r in LONGER_M if r > layout.range_m]
     read = {
         r: world.layout_sensors(layout if r == layout.range_m else layout.replace(range_m=r))
-        for r in (layout.range_m, *LONGER_M)
+        for r in (layout.range_m, *longer)
     }
     ringed = layout.replace(name="with_upper_arm_ring", sites=(*layout.sites, UPPER_ARM_RING))
     upper = {
         f"any_with_upper_arm_ring_{round(r * 100)}cm": world.layout_sensors(
             ringed.replace(range_m=r)
         )
-        for r in (layout.range_m, LONGER_M[-1])
+        for r in sorted({layout.range_m, max(layout.range_m, LONGER_M[-1])})
     }
     hand = len(layout.sites[0].directions)  # the hand's site comes first
     bodies: collections.Counter[str] = collections.Counter()
-    seen = {"any": 0, "hand": 0, "rest": 0, **{f"any_{round(r * 100)}cm": 0 for r in LONGER_M}}
+    seen = {"any": 0, "hand": 0, "rest": 0, **{f"any_{round(r * 100)}cm": 0 for r in longer}}
     seen.update({k: 0 for k in upper})
     moves, distances = [], []
     collisions = [ep for ep in report.episodes if ep.outcome == "collision"]

@@ -553,6 +553,7 @@ def test_the_hand_kernel_reads_the_paper_sensors_in_either_frame(robot) -> None:
         "camera_20cm": None,
         "camera_30cm": None,
         "arm_camera_20cm": None,
+        "arm_upper_camera_20cm": None,
         "paper_joints": "world",
         "camera_joints": "body",
         "paper_direction": "world",

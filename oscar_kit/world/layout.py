@@ -450,6 +450,16 @@ CAMERA_30CM_LAYOUT = PAPER_CAMERA_LAYOUT.replace(name="camera_30cm", range_m=0.3
 #: ``arm_camera`` seeing twice as far, the rings too: most of the whole arm's collisions are
 #: unseen at 10 cm one move before they happen (*beyond the paper*; ``sensor_layouts.md``).
 ARM_CAMERA_20CM_LAYOUT = ARM_CAMERA_LAYOUT.replace(name="arm_camera_20cm", range_m=0.20)
+#: ``arm_camera_20cm`` with a ring of four more across the upper arm, at its middle: with the
+#: 20 cm rays the sensorless upper arm is the body the reflex's networks hit most often
+#: (*beyond the paper*; an experiment, ``sensor_layouts.md``).
+ARM_UPPER_CAMERA_20CM_LAYOUT = ARM_CAMERA_20CM_LAYOUT.replace(
+    name="arm_upper_camera_20cm",
+    sites=(
+        *ARM_CAMERA_20CM_LAYOUT.sites,
+        SensorSite("upper_arm", "link2", 0.0, ACROSS_FOUR, "body"),
+    ),
+)
 
 #: The paper's six hand sensors and the three controlled joints' angles: 12 inputs (*beyond
 #: the paper*; the "extra inputs" of ``docs/recipes.md``, for the far starts).
@@ -490,6 +500,7 @@ LAYOUTS: dict[str, SensorLayout] = {
     "camera_20cm": CAMERA_20CM_LAYOUT,
     "camera_30cm": CAMERA_30CM_LAYOUT,
     "arm_camera_20cm": ARM_CAMERA_20CM_LAYOUT,
+    "arm_upper_camera_20cm": ARM_UPPER_CAMERA_20CM_LAYOUT,
     "paper_joints": PAPER_JOINTS_LAYOUT,
     "camera_joints": CAMERA_JOINTS_LAYOUT,
     "paper_direction": PAPER_DIRECTION_LAYOUT,

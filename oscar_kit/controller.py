@@ -22,13 +22,16 @@ positions (it never looks at the sensors).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Literal, Protocol, runtime_checkable
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
 
 from oscar_kit.errors import ControllerError, InvalidArgument, as_float_array
+
+if TYPE_CHECKING:
+    from oscar_kit.world.layout import SensorLayout
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -181,6 +184,10 @@ class TwoStageController:
     Run it in a task whose step limit admits the larger (primary) step and whose ``max_moves``
     is at least the sum of both budgets. :attr:`switch_move` is the move at which the secondary
     took over in the last trial (``None`` if it never did).
+
+    Both stages read one sensor layout, the primary's, or the secondary reads the primary's
+    sensors at a shorter range (:meth:`~oscar_kit.world.layout.SensorLayout.shortens`; e.g. a
+    10 cm secondary behind a 20 cm primary): its readings are then the primary's capped.
     """
 
     name = "primary+secondary"
@@ -195,13 +202,19 @@ class TwoStageController:
         from oscar_kit.reach.rules import ReachRules, same_sensors
 
         rules = [getattr(stage, "rules", None) for stage in (primary, secondary)]
+        #: The secondary's layout and the primary's when the secondary reads the primary's
+        #: sensors at a shorter range (its readings are then the primary's capped), else None.
+        self._nearer: tuple[SensorLayout, SensorLayout] | None = None
         if all(isinstance(r, ReachRules) for r in rules):
             first, second = rules[0].sensors, rules[1].sensors  # type: ignore[union-attr]
-            if not same_sensors(first, second):
+            if second.shortens(first):
+                self._nearer = (second, first)
+            elif not same_sensors(first, second):
                 raise InvalidArgument(
                     f"the primary reads sensor layout {first.name!r} and the secondary "
-                    f"{second.name!r}: a two-stage controller reads one layout (evolve the "
-                    "secondary with the primary's sensors)"
+                    f"{second.name!r}: a two-stage controller reads one layout, or the "
+                    "secondary reads the primary's at a shorter range (evolve the secondary "
+                    "with the primary's sensors)"
                 )
         #: The primary's recorded rules (evolved networks have them), else ``None``: the
         #: controller is replayed under them, so both stages read the sensors they were
@@ -234,6 +247,11 @@ class TwoStageController:
             self.switch_move = observation.move
         if observation.move - self.switch_move >= self.max_secondary_moves:
             return Action.halt(3)
+        if self._nearer is not None:
+            nearer, longer = self._nearer
+            observation = replace(
+                observation, sensors_cm=nearer.cap_readings(observation.sensors_cm, longer)
+            )
         return self.secondary.act(observation)
 
 

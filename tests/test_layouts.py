@@ -598,3 +598,77 @@ def test_the_hand_kernel_reads_the_paper_sensors_in_either_frame(robot) -> None:
         np.testing.assert_array_equal(b.result().final_q, a.result().final_q)
         np.testing.assert_array_equal(b.result().outcome, a.result().outcome)
         assert seen_close > 200  # the rays met boxes and the floor, not only free space
+
+
+@pytest.mark.parametrize("reading", ["distance", "proximity"])
+def test_a_shorter_range_reads_the_longer_ones_capped(robot, rng, reading) -> None:
+    """The arm layout at 10 cm reads what the same rays at 20 cm read, capped (a distance) or
+    less the ranges' difference (a proximity), in every paper scene; other layouts do not
+    shorten it and their readings are not capped from it."""
+    long = get_layout("arm_camera_20cm").replace(reading=reading)
+    near = get_layout("arm_camera").replace(reading=reading)
+    assert near.shortens(long) and not long.shortens(near) and not near.shortens(near)
+    assert not long.shortens(long)  # the same range is not shorter
+    assert long.at_range(0.1).shortens(long) and long.at_range(0.1).name == "arm_camera_20cm@10cm"
+    assert near.shortens(long.replace(noise_cm=1.0, name="noisy"))  # names, noise aside
+    assert not get_layout("paper_camera").shortens(long)  # fewer sites: not the same sensors
+    assert not get_layout("arm").shortens(get_layout("arm_camera_20cm"))  # another frame
+    world = World(robot, ok.paper_scenes())
+    q = _configs(rng, 1500)
+    scene = rng.integers(0, 12, 1500)
+    _, _, far = _read(world, long, q, scene)
+    _, _, want = _read(world, near, q, scene)
+    far, want = long.encode(far), near.encode(want)
+    seen = (far < 20.0) & (far > 10.0) if reading == "distance" else (far > 0.0) & (far < 10.0)
+    assert seen.sum() > 50  # rays that only the longer range sees
+    if reading == "distance":
+        np.testing.assert_array_equal(near.cap_readings(far, long), want)
+    else:  # (20 - d) - 10 against 10 - d: equal to rounding
+        np.testing.assert_allclose(near.cap_readings(far, long), want, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(long.cap_readings(far, long), far)
+    with pytest.raises(ok.errors.InvalidArgument, match="read at a shorter range"):
+        get_layout("paper_camera").cap_readings(far, long)
+
+
+def test_a_10cm_secondary_behind_a_20cm_primary(robot) -> None:
+    """A secondary that reads its primary's sensors at a shorter range: the one-arm controller
+    caps the primary's readings, the batched protocol reads at the secondary's range, and the
+    two give the same report."""
+    from oscar_kit.controller import TwoStageController
+    from oscar_kit.rollout.evaluate import evaluate_networks
+
+    primary, secondary = ok.load_pretrained("primary"), ok.load_pretrained("secondary")
+    far = get_layout("camera_20cm")
+    assert secondary.layout.shortens(far)
+    primary = ok.ControllerNetwork(
+        primary.labels, primary.weights, "primary", {**primary.metadata, "sensors": far.to_dict()}
+    )
+    both = TwoStageController(primary, secondary)
+    assert both.rules is not None and both.rules.sensors.range_m == 0.2
+    targets = ok.paper_targets().test[:6]
+    fast = evaluate_networks(primary, secondary, robot=robot, targets=targets)
+    slow = ok.evaluate(both, robot=robot, targets=targets, max_moves=80)
+    assert fast.n_trials == slow.n_trials == 72 - fast.n_invalid_skipped
+    for key in ("pct_within_10cm", "pct_within_1cm", "pct_collision", "mean_moves"):
+        assert getattr(fast, key) == getattr(slow, key), key
+    assert fast.mean_final_distance_cm == pytest.approx(slow.mean_final_distance_cm, 1e-9)
+    # The secondary reads 10 cm: read at the primary's 20 cm instead, it ends elsewhere.
+    uncapped = ok.ControllerNetwork(
+        secondary.labels,
+        secondary.weights,
+        "secondary",
+        {**secondary.metadata, "sensors": far.to_dict()},
+    )
+    other = evaluate_networks(primary, uncapped, robot=robot, targets=targets)
+    assert other.mean_final_distance_cm != pytest.approx(fast.mean_final_distance_cm, 1e-6)
+    # A secondary of a longer range than its primary's, or of other sensors, is refused.
+    with pytest.raises(ok.errors.InvalidArgument, match="reads one layout"):
+        TwoStageController(ok.load_pretrained("primary"), uncapped)
+    with pytest.raises(ok.errors.InvalidArgument, match="reads sensor layout"):
+        evaluate_networks(
+            primary,
+            secondary,
+            robot=robot,
+            targets=targets,
+            rules=primary.rules.replace(sensors=get_layout("paper_20cm")),
+        )

@@ -430,6 +430,61 @@ def test_a_secondary_reads_its_own_sensors_of_a_wider_primary(robot, tmp_path) -
         EvolutionRun(_config(sensors="paper", **changes), tmp_path / "paper", progress=False)
 
 
+@pytest.mark.parametrize(
+    ("mode", "primary_sensors", "reads"),
+    [("hand", "camera_20cm", "paper_camera"), ("full_arm", "arm_camera_20cm", "arm_camera")],
+)
+def test_a_secondary_reads_its_primarys_sensors_nearer(
+    robot, tmp_path, mode, primary_sensors, reads
+) -> None:
+    """Behind a 20 cm primary, a secondary stage on the 10 cm hand-frame six runs the primary
+    at its own 20 cm and the secondaries at 10 cm (the primary's layout there; in full-arm
+    mode with the rings unconnected), as the one-layout pairs and the two-stage controller
+    do; the saved secondary records that view."""
+    from oscar_kit.controller import TwoStageController
+    from oscar_kit.evolution.trials import test_trials
+    from oscar_kit.reach.rules import same_sensors
+    from oscar_kit.rollout.evaluate import evaluate_networks
+    from oscar_kit.rollout.secondary import run_secondary
+
+    path = tmp_path / "primary.npz"
+    primary = _network(8, primary_sensors)
+    primary.save(path)
+    changes = {"stage": "secondary", "primary_path": str(path), "reflex_generations": 0}
+    cfg = _config(generations=2, mode=mode, sensors="paper_camera", polish_generations=0, **changes)
+    run = EvolutionRun(cfg, tmp_path / "run", robot=robot, progress=False)
+    assert run.runner.rules.sensors.range_m == 0.2
+    assert same_sensors(run.runner.rules.sensors, get_layout(primary_sensors))
+    view = run.runner.secondary_sensors
+    assert view.range_m == 0.1 and same_sensors(view, get_layout(reads))
+    best = run.run().best
+    assert same_sensors(best.layout, get_layout(reads)) and best.layout.shortens(primary.layout)
+    # The runner's secondary trials are the primary at 20 cm, then the secondary at 10 cm.
+    trials = test_trials(robot, 5, run.runner)
+    got = run.runner.run([best] * len(trials), trials)
+    from oscar_kit.rollout import TrialBatch
+
+    batch = TrialBatch(trials.placement, trials.start_q, trials.target)
+    base = cfg.rules
+    want = run_secondary(
+        run.backend,
+        primary,
+        best.w_in,
+        best.w_out,
+        batch,
+        base.replace(step_limit_deg=1.0, sensors=get_layout(reads)),
+        primary_rules=base.replace(step_limit_deg=5.0, sensors=get_layout(primary_sensors)),
+    ).secondary
+    np.testing.assert_array_equal(got.final_distance_cm, want.final_distance_cm)
+    # The pair runs as one controller, and the run's report is the protocol's for it.
+    TwoStageController(primary, best)
+    report = evaluate_networks(primary, best, robot=robot, mode=mode, joint_limits="saturate")
+    assert (
+        report.to_dict()["per_placement"] == run.final_evaluation(best).to_dict()["per_placement"]
+    )
+    run.close()
+
+
 def test_two_stages_of_other_sensors_are_refused(robot) -> None:
     """A primary whose reflex turned its sensors runs with a secondary of the same sensors
     only: both the controller and the batched protocol say so (a network is never read under

@@ -233,7 +233,9 @@ class EvolutionConfig:
             (``params.n_units``) follow it. A secondary stage runs under its primary's layout
             if that layout extends this one (e.g. ``"paper_camera"`` behind an
             ``"arm_camera"`` primary): its networks read these sensors of it, the others
-            unconnected (:func:`~oscar_kit.evolution.trials.trial_rules`).
+            unconnected (:func:`~oscar_kit.evolution.trials.trial_rules`). Behind a primary
+            of a longer range (e.g. ``"arm_camera_20cm"``) it reads the primary's layout at
+            this layout's range, while the primary reads its own.
         sensor_noise_cm: Gaussian noise on every reading [cm] (*beyond the paper*; 0: none).
         sensor_dropout: Probability that a reading is missed and reads the range (*beyond the
             paper*; 0: none).

@@ -89,8 +89,16 @@ class TrialRunner:
         #: How the evolving networks' magnitudes decode; the fixed primary of secondary
         #: trials decodes as it records.
         self.full_step_at = primary_rules.full_step_at
+        #: The layout the secondary networks read: the rules' (the primary's at a shorter range
+        #: if the rules' layout :meth:`~oscar_kit.world.layout.SensorLayout.shortens` it).
+        self.secondary_sensors = primary_rules.sensors
         if primary is not None:
             primary_rules = primary_rules.replace(full_step_at=primary.rules.full_step_at)
+            if self.secondary_sensors.shortens(primary.layout):
+                own = primary.layout
+                primary_rules = primary_rules.replace(
+                    sensors=self.secondary_sensors.replace(name=own.name, range_m=own.range_m)
+                )
         self.rules = primary_rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
         self.mode = self.rules.mode
         self.primary = primary
@@ -153,7 +161,9 @@ class TrialRunner:
                 w_out,
                 batch,
                 self.rules.replace(
-                    step_limit_deg=SECONDARY_STEP_DEG, full_step_at=self.full_step_at
+                    step_limit_deg=SECONDARY_STEP_DEG,
+                    full_step_at=self.full_step_at,
+                    sensors=self.secondary_sensors,
                 ),
                 primary_rules=self.rules,
                 handover="stopped",
@@ -373,14 +383,19 @@ def trial_rules(config: EvolutionConfig, primary: ControllerNetwork | None) -> R
     if config.stage != "secondary" or primary is None:
         return rules
     theirs, mine = primary.layout, config.layout
-    if same_sensors(theirs, mine):
+    if same_sensors(theirs, mine) or mine.shortens(theirs):
         return rules
-    if not theirs.extends(mine):
+    if mine.range_m < theirs.range_m:
+        # A secondary that reads its primary's sensors nearer (a 10 cm secondary behind a
+        # 20 cm primary): the primary's layout at the secondary's range.
+        theirs = theirs.at_range(mine.range_m)
+    if not (same_sensors(theirs, mine) or theirs.extends(mine)):
         raise InvalidArgument(
             f"the primary {config.primary_path!r} reads sensor layout {theirs.name!r}; the "
             f"secondary stage runs it under its own sensors {mine.name!r}, or under the "
-            f"primary's if that layout reads the stage's sensors first: evolve the secondary "
-            f"with sensors={theirs.name!r}, or with a layout whose sites are the first of it"
+            f"primary's if that layout reads the stage's sensors first (at the stage's range "
+            f"or a longer one): evolve the secondary with sensors={primary.layout.name!r}, or "
+            f"with a layout whose sites are the first of it"
         )
     noise = {k: getattr(mine, k) for k in ("noise_cm", "dropout", "seed", "noise_when_clear")}
     return rules.replace(sensors=theirs.without_noise().replace(**noise))

@@ -246,14 +246,17 @@ def same_sensors(a: SensorLayout, b: SensorLayout) -> bool:
     return (a.sites, a.range_m, a.reading) == (b.sites, b.range_m, b.reading)
 
 
-def check_sensors(controller: object, rules: ReachRules) -> None:
+def check_sensors(controller: object, rules: ReachRules, *, nearer: bool = False) -> None:
     """Raise :class:`InvalidArgument` if ``controller`` records a sensor layout (an evolved
     network) other than the one ``rules`` give it: a network reads the inputs it was evolved
-    on, no others."""
+    on, no others. With ``nearer``, its layout may also be that one read at a shorter range
+    (:meth:`~oscar_kit.world.layout.SensorLayout.shortens`: a secondary behind a primary)."""
     recorded = getattr(controller, "rules", None)
     if not isinstance(recorded, ReachRules):
         return
     mine, theirs = recorded.sensors, rules.sensors
+    if nearer and mine.shortens(theirs):
+        return
     if not same_sensors(mine, theirs):
         raise InvalidArgument(
             f"the network reads sensor layout {mine.name!r} ({mine.n_inputs} inputs), not "

@@ -48,8 +48,13 @@ def _two_stage(
 ) -> SecondaryResult:
     """The primary under ``rules``, then the secondary where it stopped or made its moves (the
     same rules at the secondary's step limit, its magnitudes decoded as the secondary records:
-    a primary's ``full_step_at`` is its own), as
-    :class:`~oscar_kit.controller.TwoStageController` runs them."""
+    a primary's ``full_step_at`` is its own, and a secondary that reads the primary's sensors
+    at a shorter range reads them there), as :class:`~oscar_kit.controller.TwoStageController`
+    runs them."""
+    sensors = rules.sensors
+    nearer = secondary.rules.sensors
+    if nearer.shortens(sensors):
+        sensors = sensors.replace(name=nearer.name, range_m=nearer.range_m)
     return run_secondary(
         backend,
         primary,
@@ -59,6 +64,7 @@ def _two_stage(
         rules.replace(
             step_limit_deg=secondary.step_limit_deg,
             full_step_at=secondary.rules.full_step_at,
+            sensors=sensors,
         ),
         primary_rules=rules,
         handover="stopped",
@@ -105,7 +111,8 @@ def evaluate_networks(
         codes, moves, score = result.outcome, result.moves, result.score
         distance, name = result.final_distance_cm, primary.name
     else:
-        check_sensors(secondary, rules)  # one layout for both stages (TwoStageController's)
+        # One layout for both stages, or the primary's nearer (TwoStageController's rule).
+        check_sensors(secondary, rules, nearer=True)
         both = _two_stage(backend, primary, secondary, batch, rules)
         final = both.secondary
         budget = 2 * rules.max_moves

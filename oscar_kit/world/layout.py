@@ -324,6 +324,47 @@ class SensorLayout:
             other.without_noise()
         )
 
+    def at_range(self, range_m: float) -> SensorLayout:
+        """The same sensors read at another range [m], named ``"<name>@<range>cm"``: the view
+        of a network that reads this layout's sensors nearer (:meth:`shortens`)."""
+        return replace(self, name=f"{self.name}@{100.0 * range_m:g}cm", range_m=float(range_m))
+
+    def shortens(self, other: SensorLayout) -> bool:
+        """Whether this layout is ``other`` read at a shorter range (names and noise aside).
+        Its readings are then ``other``'s capped to this range (:meth:`cap_readings`): a
+        controller that reads this layout can run behind one that reads ``other``, as a
+        10 cm secondary behind a 20 cm primary."""
+        if self.range_m >= other.range_m:
+            return False
+        nearer = other.at_range(self.range_m).without_noise()
+        return replace(nearer, name=self.name) == self.without_noise()
+
+    def cap_readings(self, readings: FloatArray, longer: SensorLayout) -> FloatArray:
+        """This layout's readings [cm] from those of ``longer``, a layout this one
+        :meth:`shortens` (or the same sensors): a distance is capped to this range; a
+        proximity loses the ranges' difference, down to 0 (equal to rounding). Exact for
+        noise-free sensors and for noise on every reading; with ``noise_when_clear=False`` a
+        distance that only the longer range sees keeps its noise below the cap.
+
+        Raises:
+            InvalidArgument: This layout does not shorten ``longer``.
+        """
+        if (self.sites, self.range_m, self.reading) == (
+            longer.sites,
+            longer.range_m,
+            longer.reading,
+        ):
+            return readings
+        if not self.shortens(longer):
+            raise InvalidArgument(
+                f"sensor layout {self.name!r} ({self.range_cm:g} cm) is not {longer.name!r} "
+                f"({longer.range_cm:g} cm) read at a shorter range: its readings cannot be "
+                "capped from that layout's"
+            )
+        if self.reading == "distance":
+            return np.minimum(readings, self.range_cm)
+        return np.maximum(readings - (longer.range_cm - self.range_cm), 0.0)
+
     def replace(self, **changes: Any) -> SensorLayout:
         """This layout with some settings changed (e.g. ``noise_cm=1.0, dropout=0.05``)."""
         return replace(self, **changes)

@@ -9,7 +9,8 @@ network that reacts to its inputs cannot have avoided it on that move. The same 
 and 20 cm (those beyond the network's own range) say how many of the blind ones a longer range
 would have seen (the sensors' rays are the network's, only longer), and the same layout with a
 ring of four more across the upper arm (at its middle, in its frame, as the forearm's rings)
-at its own range and at 20 cm. Also: the move of the hit and the hand's distance to the target
+at its own range and at 20 cm (unless the layout has sensors there already); which of the
+layout's sites saw each collision. Also: the move of the hit and the hand's distance to the target
 there, medians.
 
 Run: ``python docs/experiments/arm_collisions.py NET.npz [NET.npz ...]`` (about a minute a
@@ -50,16 +51,26 @@ def anatomy(path: str) -> dict[str, object]:
         r: world.layout_sensors(layout if r == layout.range_m else layout.replace(range_m=r))
         for r in (layout.range_m, *longer)
     }
-    ringed = layout.replace(name="with_upper_arm_ring", sites=(*layout.sites, UPPER_ARM_RING))
-    upper = {
-        f"any_with_upper_arm_ring_{round(r * 100)}cm": world.layout_sensors(
-            ringed.replace(range_m=r)
-        )
-        for r in sorted({layout.range_m, max(layout.range_m, LONGER_M[-1])})
-    }
+    # A layout that already has sensors on the upper arm is not given another ring.
+    upper = {}
+    if all(s.body != UPPER_ARM_RING.body for s in layout.sites):
+        ringed = layout.replace(name="with_upper_arm_ring", sites=(*layout.sites, UPPER_ARM_RING))
+        upper = {
+            f"any_with_upper_arm_ring_{round(r * 100)}cm": world.layout_sensors(
+                ringed.replace(range_m=r)
+            )
+            for r in sorted({layout.range_m, max(layout.range_m, LONGER_M[-1])})
+        }
     hand = len(layout.sites[0].directions)  # the hand's site comes first
+    # Each site's columns, in observation order, to say which site saw a collision.
+    ends = np.cumsum([len(s.directions) for s in layout.sites])
+    columns = {
+        s.name: slice(int(e) - len(s.directions), int(e))
+        for s, e in zip(layout.sites, ends, strict=True)
+    }
     bodies: collections.Counter[str] = collections.Counter()
     seen = {"any": 0, "hand": 0, "rest": 0, **{f"any_{round(r * 100)}cm": 0 for r in longer}}
+    by_site = dict.fromkeys(columns, 0)
     seen.update({k: 0 for k in upper})
     moves, distances = [], []
     collisions = [ep for ep in report.episodes if ep.outcome == "collision"]
@@ -75,6 +86,8 @@ def anatomy(path: str) -> dict[str, object]:
                 seen["any"] += bool(near.any())
                 seen["hand"] += bool(near[:hand].any())
                 seen["rest"] += bool(near[hand:].any())
+                for name, cols in columns.items():
+                    by_site[name] += bool(near[cols].any())
             else:
                 seen[f"any_{round(r * 100)}cm"] += bool(near.any())
         for key, sensors in upper.items():
@@ -93,6 +106,7 @@ def anatomy(path: str) -> dict[str, object]:
             b: 100.0 * k / n for b, k in bodies.most_common()
         },
         "pct_of_collisions_seen_before_the_hit": {k: 100.0 * v / n for k, v in seen.items()},
+        "pct_of_collisions_seen_by_each_site": {k: 100.0 * v / n for k, v in by_site.items()},
         "median_move_of_the_hit": float(np.median(moves)) if moves else None,
         "median_distance_to_target_at_the_hit_cm": float(np.median(distances))
         if distances

@@ -7,7 +7,10 @@ range and the secondary at its own, as ``oscar_kit.controller.TwoStageController
 script scores each pair given as ``PRIMARY.npz:SECONDARY.npz`` on both protocols: the pair's
 share within 10 cm, within 1 cm and of collisions after both stages; the primary's share within
 10 cm alone and its collisions; and the pair's mean distance where the primary ended within 10 cm
-(the paper's about 1 cm; ``oscar_kit.rollout.evaluate.two_stage_precision``). The validation
+(the paper's about 1 cm; ``oscar_kit.rollout.evaluate.two_stage_precision``); and where the
+secondary's own collisions happen: the share of trials it took over 10 cm or more from the
+target, the share in which it collided, and the median distance at which it took over in
+those (the pair's stages as the protocol runs them). The validation
 protocol (1,153 trials on the first 100 training targets) is the one to choose on; the test
 protocol (587 trials) only reports.
 
@@ -21,10 +24,36 @@ import json
 import sys
 from typing import Any
 
+import numpy as np
+
 import oscar_kit as ok
-from oscar_kit.evaluation import validation_targets
+from oscar_kit.evaluation import protocol_trials, validation_targets
+from oscar_kit.reach.rules import replay_rules
 from oscar_kit.robot import Oscar6
-from oscar_kit.rollout.evaluate import evaluate_networks, two_stage_precision
+from oscar_kit.rollout import BatchedBackend, TrialBatch
+from oscar_kit.rollout.base import CODE_COLLISION
+from oscar_kit.rollout.evaluate import _two_stage, evaluate_networks, two_stage_precision
+
+
+def _stages(
+    primary: ok.ControllerNetwork, secondary: ok.ControllerNetwork, robot: Oscar6, targets: object
+) -> dict[str, float]:
+    """Where the secondary takes over and where it collides (the protocol's own two stages)."""
+    trials, _ = protocol_trials(robot, 0, targets)
+    rules = replay_rules(primary, None, None, None, None, None)
+    both = _two_stage(
+        BatchedBackend(robot), primary, secondary, TrialBatch.from_trials(trials), rules
+    )
+    far = both.handed_over & (both.primary.final_distance_cm >= 10.0)
+    hit = both.handed_over & (both.secondary.outcome == CODE_COLLISION)
+    start = both.primary.final_distance_cm[hit]
+    return {
+        "pct_handed_over_10cm_or_more_away": float(100.0 * far.mean()),
+        "pct_secondary_collision": float(100.0 * hit.mean()),
+        "median_cm_at_handover_where_secondary_collided": float(np.median(start))
+        if hit.any()
+        else float("nan"),
+    }
 
 
 def score(primary: ok.ControllerNetwork, secondary: ok.ControllerNetwork) -> dict[str, Any]:
@@ -47,6 +76,7 @@ def score(primary: ok.ControllerNetwork, secondary: ok.ControllerNetwork) -> dic
             "cm_where_primary_within_10cm": near[
                 "mean_final_distance_cm_where_primary_within_10cm"
             ],
+            **_stages(primary, secondary, robot, targets),
         }
     return out
 

@@ -69,6 +69,7 @@ from oscar_kit.reach.starts import (
 from oscar_kit.robot import Oscar6
 from oscar_kit.scene import Scene
 from oscar_kit.targets import check_targets, in_reach_space
+from oscar_kit.world.layout import NoiseStream
 from oscar_kit.world.model import KernelChoice, World
 from oscar_kit.world.motion import ALLOWED, SUBSTEP_M, apply_moves
 
@@ -225,8 +226,13 @@ class ReachTask:
         controller: Controller | Callable[[Observation], Action],
         start_q: npt.ArrayLike,
         target: npt.ArrayLike,
+        *,
+        noise: NoiseStream | None = None,
     ) -> Episode:
         """Run one trial and return its :class:`Episode`.
+
+        ``noise``: the sensor noise the trial continues (a stream of one: a secondary stage
+        reading on in its pair's trial, as the rollout back-ends run it); ``None``: its own.
 
         The controller's ``reset()`` (if it has one) is called first, then its
         ``begin(task, start_q, target)`` (if it has one) with this task, so that a controller
@@ -242,7 +248,7 @@ class ReachTask:
             raise InvalidArgument(f"target must be 3 finite numbers [m], got {target!r}")
         check_targets(target_m)
         trial = Lockstep(
-            self.world, self.rules, q[None, :], target_m[None, :], _SCENE0, record=True
+            self.world, self.rules, q[None, :], target_m[None, :], _SCENE0, record=True, noise=noise
         )
         act = controller.act if hasattr(controller, "act") else controller
         reset = getattr(controller, "reset", None)

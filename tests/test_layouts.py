@@ -630,6 +630,41 @@ def test_a_shorter_range_reads_the_longer_ones_capped(robot, rng, reading) -> No
         get_layout("paper_camera").cap_readings(far, long)
 
 
+@pytest.mark.parametrize("when_clear", [True, False])
+def test_a_noisy_10cm_secondary_reads_the_20cm_noise_capped(robot, when_clear) -> None:
+    """Under noise, the batched protocol gives a 10 cm secondary behind a 20 cm primary what
+    the one-arm controller gives it: the 20 cm readings, their noise (continued from the
+    primary's moves) and then the cap, not noise on the 10 cm readings (which would read
+    10 + noise where a box is seen between 10 and 20 cm)."""
+    from oscar_kit.controller import TwoStageController
+    from oscar_kit.rollout.evaluate import evaluate_networks
+
+    primary, secondary = ok.load_pretrained("primary"), ok.load_pretrained("secondary")
+    far = get_layout("camera_20cm")
+    primary = ok.ControllerNetwork(
+        primary.labels, primary.weights, "primary", {**primary.metadata, "sensors": far.to_dict()}
+    )
+    noisy = far.replace(noise_cm=2.0, dropout=0.1, seed=5, noise_when_clear=when_clear)
+    targets = ok.paper_targets().test[:6]
+    rules = primary.rules.replace(sensors=noisy)
+    fast = evaluate_networks(primary, secondary, robot=robot, targets=targets, rules=rules)
+    both = TwoStageController(primary, secondary)
+    slow = ok.evaluate(both, robot=robot, targets=targets, max_moves=80, sensors=noisy)
+    for key in ("pct_within_10cm", "pct_within_1cm", "pct_collision", "mean_moves"):
+        assert getattr(fast, key) == getattr(slow, key), key
+    assert fast.mean_final_distance_cm == pytest.approx(slow.mean_final_distance_cm, 1e-9)
+    # The view the protocol gives the secondary: the 20 cm sensors, capped.
+    view = secondary.layout.reading_nearer(noisy)
+    assert (view.range_m, view.read_range_m, view.noise_cm, view.seed) == (0.1, 0.2, 2.0, 5)
+    assert view.read_longer().without_noise() == far.replace(name=view.name)
+    assert SensorLayout.from_dict(view.to_dict()) == view
+    assert view.without_noise().read_range_m is None
+    with pytest.raises(ok.errors.InvalidArgument, match="longer than range_m"):
+        far.replace(read_range_m=0.1)
+    with pytest.raises(ok.errors.InvalidArgument, match="shorter range"):
+        far.reading_nearer(secondary.layout)
+
+
 def test_a_10cm_secondary_behind_a_20cm_primary(robot) -> None:
     """A secondary that reads its primary's sensors at a shorter range: the one-arm controller
     caps the primary's readings, the batched protocol reads at the secondary's range, and the

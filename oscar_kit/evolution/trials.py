@@ -97,7 +97,12 @@ class TrialRunner:
             if self.secondary_sensors.shortens(primary.layout):
                 own = primary.layout
                 primary_rules = primary_rules.replace(
-                    sensors=self.secondary_sensors.replace(name=own.name, range_m=own.range_m)
+                    sensors=self.secondary_sensors.replace(
+                        name=own.name, range_m=own.range_m, read_range_m=None
+                    )
+                )
+                self.secondary_sensors = self.secondary_sensors.reading_nearer(
+                    primary_rules.sensors
                 )
         self.rules = primary_rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
         self.mode = self.rules.mode

@@ -56,7 +56,14 @@ from oscar_kit.world.compiled import (
     decide_inputs,
 )
 from oscar_kit.world.contacts import BodyPoses, check_scene_index, concat_poses
-from oscar_kit.world.layout import N_JOINT_INPUTS, PAPER_LAYOUT, TrialNoise, trial_noise_keys
+from oscar_kit.world.layout import (
+    N_JOINT_INPUTS,
+    PAPER_LAYOUT,
+    NoiseStream,
+    SensorLayout,
+    TrialNoise,
+    trial_noise_keys,
+)
 from oscar_kit.world.model import World
 from oscar_kit.world.motion import ALLOWED, apply_moves
 
@@ -158,6 +165,8 @@ class Lockstep:
         record: Keep every configuration and hand position, for :meth:`episodes`.
         trial_ids: Numbers of the trials in error messages (``None``: the row numbers; a
             batch of one without them names no trial).
+        noise: The sensor noise the trials continue (a secondary stage's,
+            :class:`~oscar_kit.world.layout.NoiseStream`; ``None``: each trial's own).
 
     Raises:
         InvalidArgument: Malformed arrays or scene indices.
@@ -174,6 +183,7 @@ class Lockstep:
         *,
         record: bool = False,
         trial_ids: Sequence[int] | None = None,
+        noise: NoiseStream | None = None,
     ) -> None:
         self.world = world
         self.rules = rules
@@ -205,13 +215,21 @@ class Lockstep:
         self._q = q0.copy()
         #: The sensors the controllers read.
         self.layout = rules.sensors
+        #: The layout the controllers read when it is a longer one's readings capped under
+        #: noise (``read_range_m``: a secondary behind a longer-range primary); ``layout`` is
+        #: then the longer one, which is read, noise and all, and capped (:meth:`_observe`).
+        self._capped: SensorLayout | None = None
+        if self.layout.read_range_m is not None and self.layout.noisy:
+            self._capped, self.layout = self.layout, self.layout.read_longer()
         if self.layout.joint_inputs and len(self._ctrl) != N_JOINT_INPUTS:
             raise InvalidArgument(
                 f"sensor layout {self.layout.name!r} reads {N_JOINT_INPUTS} joint angles, but "
                 f"the robot controls {len(self._ctrl)} joints: use a layout without joint_inputs"
             )
         #: Each trial's sensor noise for all its observations, drawn now (None: noise-free).
-        self._noise = self._draw_noise(q0, target, sc)
+        if noise is not None and len(noise) != n:
+            raise InvalidArgument(f"{n} trials, but the noise stream of {len(noise)}")
+        self._noise = self._draw_noise(q0 if noise is None else noise.start_q, target, sc, noise)
         #: The compiled move where it applies, else ``None``: numpy. Hand mode: with the
         #: paper's six hand sensors in either reading, along world axes or the hand's frame
         #: (which it reads too, :meth:`HandKernel.reads`), noisy or not; full arm: with any
@@ -314,6 +332,8 @@ class Lockstep:
                 self.layout.offset_cap_cm,
             )
             sensors_cm = self._sensors_cm(idx, q, hand)
+        if self._capped is not None:
+            sensors_cm = self._capped.cap_readings(sensors_cm, self.layout)
         return MoveInputs(
             trial=idx,
             moves=self.moves[idx],
@@ -351,15 +371,23 @@ class Lockstep:
             return layout.encode(clean)
         return layout.encode(self._noise.apply(layout, clean, idx, self.moves[idx]))
 
-    def _draw_noise(self, q0: FloatArray, target: FloatArray, sc: IntArray) -> TrialNoise | None:
+    def _draw_noise(
+        self,
+        q0: FloatArray,
+        target: FloatArray,
+        sc: IntArray,
+        stream: NoiseStream | None = None,
+    ) -> TrialNoise | None:
         """The sensor noise of trials starting at ``q0`` (``None`` if the layout has none):
         every observation a trial can read, after 0 to ``max_moves`` moves, from the trial's
-        own stream (:meth:`TrialNoise.draw <oscar_kit.world.layout.TrialNoise.draw>`)."""
+        own stream (:meth:`TrialNoise.draw <oscar_kit.world.layout.TrialNoise.draw>`), or
+        from the part of a longer trial's stream that ``stream`` says they continue (then
+        ``q0`` is that trial's start)."""
         if not self.layout.noisy:
             return None
         scenes = [self.world.scenes[int(s)].digest() for s in sc]
         keys = trial_noise_keys(self.layout, q0, target, scenes)
-        return TrialNoise.draw(self.layout, keys, self.rules.max_moves + 1)
+        return TrialNoise.draw(self.layout, keys, self.rules.max_moves + 1, stream)
 
     def step(self, stop: npt.ArrayLike, dq: npt.ArrayLike) -> None:
         """One move of every running trial: stop it, or step its controlled joints by ``dq``.
@@ -519,8 +547,9 @@ class Lockstep:
         (:meth:`~oscar_kit.world.compiled.ArmKernel.decide`) and the compiled full-arm move.
 
         Returns ``False`` (and changes nothing) where that does not apply: no compiled move,
-        a recorded batch, or networks that are not 9-16-7 (hand mode) or of the layout's
-        inputs, 16 hidden units and 7 outputs (full arm). The result equals driving
+        a recorded batch, readings capped from a longer range (hand mode), or networks that
+        are not 9-16-7 (hand mode) or of the layout's inputs, 16 hidden units and 7 outputs
+        (full arm). The result equals driving
         :meth:`step` with :func:`oscar_kit.network.forward` up to the rounding of the forward
         pass (see :mod:`oscar_kit.rollout.batched`).
 
@@ -532,6 +561,8 @@ class Lockstep:
         if isinstance(kernel, ArmKernel) and not self.record:
             return self._finish_in_lockstep(kernel, w_in, w_out)
         if not isinstance(kernel, HandKernel) or self.record or self._camera is None:
+            return False
+        if self._capped is not None:  # the compiled loop reads at one range
             return False
         if w_in.ndim != 3 or w_in.shape[0] != n or w_in.shape[2] != self.layout.n_inputs:
             return False

@@ -34,6 +34,7 @@ from oscar_kit.reach.rules import (
     ReachRules,
     as_rules,
 )
+from oscar_kit.world.layout import NoiseStream
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -52,6 +53,8 @@ class TrialBatch:
             scenes), shape (B,).
         start_q: Start configurations [rad], shape (B, nq).
         target: Targets [m], shape (B, 3).
+        noise: The sensor noise the trials continue (``None``: each reads its own, from its
+            start): a secondary stage reads on in its pair's trial (:meth:`continued`).
 
     Raises:
         InvalidArgument: Shapes disagree, or values are not finite integers / numbers.
@@ -60,6 +63,7 @@ class TrialBatch:
     placement: IntArray
     start_q: FloatArray
     target: FloatArray
+    noise: NoiseStream | None = None
 
     def __post_init__(self) -> None:
         placement = np.asarray(self.placement)
@@ -79,6 +83,13 @@ class TrialBatch:
             raise InvalidArgument(f"target must have shape ({b}, 3) [m], got {target.shape}")
         if not (np.all(np.isfinite(start_q)) and np.all(np.isfinite(target))):
             raise InvalidArgument("start_q and target must be finite")
+        if self.noise is not None and (
+            len(self.noise) != b or self.noise.start_q.shape != start_q.shape
+        ):
+            raise InvalidArgument(
+                f"noise must be the stream of {b} trials of {start_q.shape[1]} joints, got "
+                f"{len(self.noise)} of {self.noise.start_q.shape[1]}"
+            )
         object.__setattr__(self, "placement", readonly(placement.astype(np.int64)))
         object.__setattr__(self, "start_q", readonly(start_q))
         object.__setattr__(self, "target", readonly(target))
@@ -102,28 +113,53 @@ class TrialBatch:
         """One batch of all trials of ``batches``, in order."""
         if not batches:
             raise InvalidArgument("concatenate needs at least one batch")
+        noisy = [b.noise is not None for b in batches]
+        if any(noisy) and not all(noisy):
+            raise InvalidArgument(
+                "concatenate: either every batch continues a noise stream or none"
+            )
         return cls(
             np.concatenate([b.placement for b in batches]),
             np.concatenate([b.start_q for b in batches]),
             np.concatenate([b.target for b in batches]),
+            NoiseStream.concatenate([b.noise for b in batches if b.noise is not None])
+            if all(noisy)
+            else None,
         )
 
     def take(self, indices: Index) -> TrialBatch:
         """The trials at ``indices`` (integer indices, a boolean mask or a slice)."""
         idx = positions(indices, len(self))
-        return TrialBatch(self.placement[idx], self.start_q[idx], self.target[idx])
+        noise = None if self.noise is None else self.noise.take(idx)
+        return TrialBatch(self.placement[idx], self.start_q[idx], self.target[idx], noise)
 
     def repeat(self, times: int) -> TrialBatch:
         """Each trial ``times`` times in a row (one trial for several networks)."""
-        return TrialBatch(
-            np.repeat(self.placement, times),
-            np.repeat(self.start_q, times, axis=0),
-            np.repeat(self.target, times, axis=0),
-        )
+        return self.take(np.repeat(np.arange(len(self)), times))
 
     def with_start(self, start_q: npt.ArrayLike) -> TrialBatch:
-        """The same trials started from ``start_q`` (B, nq) [rad]."""
-        return TrialBatch(self.placement, np.asarray(start_q, dtype=np.float64), self.target)
+        """The same trials started from ``start_q`` (B, nq) [rad] (their noise as it was)."""
+        start = np.asarray(start_q, dtype=np.float64)
+        return TrialBatch(self.placement, start, self.target, self.noise)
+
+    def as_trials_of(self, moves: int) -> TrialBatch:
+        """These trials reading the noise of trials of ``moves`` moves (from their start,
+        unless they already continue a stream): the primary stage of a pair, whose trial
+        :class:`~oscar_kit.controller.TwoStageController` runs with both stages' moves."""
+        if self.noise is not None:
+            return self
+        return TrialBatch(
+            self.placement, self.start_q, self.target, NoiseStream.own(self.start_q, moves)
+        )
+
+    def continued(self, start_q: npt.ArrayLike, moves: npt.ArrayLike) -> TrialBatch:
+        """The same trials continued from ``start_q`` (B, nq) [rad] after ``moves`` (B,) moves:
+        started there, each reading the rest of its noise stream (a secondary stage after its
+        primary). Trials without a stream start their own there (:meth:`with_start`)."""
+        if self.noise is None:
+            return self.with_start(start_q)
+        start = np.asarray(start_q, dtype=np.float64)
+        return TrialBatch(self.placement, start, self.target, self.noise.advanced(moves))
 
 
 def check_networks(

@@ -145,6 +145,8 @@ class BatchedBackend(RolloutBackend):
         The fused loop runs the paper's six hand sensors at any range, along world axes or
         the hand's frame, in either reading, noisy or not (:meth:`HandKernel.reads
         <oscar_kit.world.compiled.HandKernel.reads>`)."""
+        if rules.sensors.read_range_m is not None and rules.sensors.noisy:
+            return False  # capped from a longer range: the step loop (Lockstep)
         sensors = rules.sensors.without_noise()
         if not self.fused or sensors.hand_six_frame is None:
             return False
@@ -177,6 +179,7 @@ class BatchedBackend(RolloutBackend):
                 trials.target[rows],
                 scene[rows],
                 trial_ids=rows.tolist(),
+                noise=None if trials.noise is None else trials.noise.take(rows),
             )
             parts.append(run_networks(chunk, wi[rows], wo[rows], fused=self.fused))
         if not parts:

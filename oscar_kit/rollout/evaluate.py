@@ -54,7 +54,7 @@ def _two_stage(
     sensors = rules.sensors
     nearer = secondary.rules.sensors
     if nearer.shortens(sensors):
-        sensors = sensors.replace(name=nearer.name, range_m=nearer.range_m)
+        sensors = nearer.reading_nearer(sensors)
     return run_secondary(
         backend,
         primary,

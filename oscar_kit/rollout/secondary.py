@@ -7,6 +7,9 @@ stopped; its fitness is the score measured from where it took over. With any
 trial (its result does not depend on the secondary, so callers may keep it for trials they
 reuse), then the secondaries from the primary's final configurations.
 
+Under sensor noise the two stages are one trial, as in the controller: the secondary reads the
+noise stream of its pair's trial (both stages' moves) on from the primary's last observation.
+
 By default (``handover="stopped"``), as :class:`oscar_kit.controller.TwoStageController` in an
 evaluation, the secondary takes over when the primary stops or has made its moves; a primary
 that ends illegal or in a collision ends the trial and the secondary does not run (its result
@@ -78,9 +81,11 @@ def handoff(
     """Run the primary on every trial under ``rules`` (the primary hand-mode rules if omitted).
 
     Returns:
-        The primary's result, the trials started where it ended, and whether the secondary
-        takes over on each (``"stopped"``: the primary stopped or made all its moves;
-        ``"always"``: every trial).
+        The primary's result, the trials started where it ended (reading on in their noise
+        stream, if they carry one: :meth:`TrialBatch.continued
+        <oscar_kit.rollout.base.TrialBatch.continued>`), and whether the secondary takes over
+        on each (``"stopped"``: the primary stopped or made all its moves; ``"always"``: every
+        trial).
 
     Raises:
         UnknownName: ``handover`` is not one of :data:`HANDOVERS`.
@@ -91,7 +96,7 @@ def handoff(
     over = (result.outcome == CODE_STOPPED) | (result.outcome == CODE_MAX_MOVES)
     if handover == "always":
         over = np.ones(len(trials), dtype=bool)
-    return result, trials.with_start(result.final_q), over
+    return result, trials.continued(result.final_q, result.moves), over
 
 
 def run_secondary(
@@ -126,6 +131,9 @@ def run_secondary(
         primary_rules = rules.replace(step_limit_deg=PRIMARY_STEP_DEG, full_step_at=full)
     n = len(trials)
     wi, wo = check_networks(w_in, w_out, n, rules.sensors.n_inputs)
+    # One trial of both stages' moves, as TwoStageController runs them: under sensor noise the
+    # secondary reads on in it, the noise after the primary's moves.
+    trials = trials.as_trials_of(primary_rules.max_moves + rules.max_moves)
     first, starts, over = handoff(backend, primary, trials, primary_rules, handover=handover)
     rows = np.flatnonzero(over)
     part = backend.run_rules(wi[rows], wo[rows], starts.take(rows), rules)

@@ -102,7 +102,8 @@ class SerialBackend(RolloutBackend):
             task = self.task(int(placement[i]), rules)
             # The rules' step limit, whatever stage it is: no stage is guessed from a number.
             controller = MatrixController(wi[i], wo[i], rules.step_limit_deg, rules.full_step_at)
-            ep = task.rollout(controller, trials.start_q[i], trials.target[i])
+            noise = None if trials.noise is None else trials.noise.take([i])
+            ep = task.rollout(controller, trials.start_q[i], trials.target[i], noise=noise)
             outcome[i] = OUTCOMES.index(ep.outcome)
             score[i] = ep.score
             final_cm[i] = ep.final_distance_cm

@@ -144,6 +144,12 @@ class SensorLayout:
         bias_input: The controllers also read a constant :data:`BIAS_INPUT`, their last input
             (*beyond the paper*, whose networks have no bias: a clear sensor's reading is
             their only constant, and it changes when an obstacle is seen).
+        read_range_m: ``None``, or the longer range [m] of the sensors these readings are
+            capped from (:meth:`cap_readings`): a secondary that reads its primary's sensors
+            nearer, as the two-stage protocol runs it (:meth:`reading_nearer`). Noise then
+            acts at the longer range, before the cap, as in
+            :class:`~oscar_kit.controller.TwoStageController`. Noise-free, the capped readings
+            are the readings at this range (a proximity to rounding), which are read instead.
     """
 
     name: str
@@ -158,6 +164,7 @@ class SensorLayout:
     bias_input: bool = False
     noise_when_clear: bool = True
     offset_cap_cm: float = TARGET_CAP_CM
+    read_range_m: float | None = None
     _names: tuple[str, ...] = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -167,6 +174,15 @@ class SensorLayout:
             raise InvalidArgument("sensor site names must be unique")
         if not (math.isfinite(self.range_m) and self.range_m > 0.0):
             raise InvalidArgument(f"range_m must be > 0 [m], got {self.range_m!r}")
+        if self.read_range_m is not None and not (
+            isinstance(self.read_range_m, (int, float))
+            and math.isfinite(self.read_range_m)
+            and self.read_range_m > self.range_m
+        ):
+            raise InvalidArgument(
+                f"read_range_m must be None or a range [m] longer than range_m "
+                f"({self.range_m!r}), got {self.read_range_m!r}"
+            )
         if not (math.isfinite(self.noise_cm) and self.noise_cm >= 0.0):
             raise InvalidArgument(f"noise_cm must be >= 0 [cm], got {self.noise_cm!r}")
         if not (math.isfinite(self.dropout) and 0.0 <= self.dropout < 1.0):
@@ -295,7 +311,31 @@ class SensorLayout:
 
     def without_noise(self) -> SensorLayout:
         """The same sensors, noise-free."""
-        return replace(self, noise_cm=0.0, dropout=0.0, seed=0, noise_when_clear=True)
+        return replace(
+            self, noise_cm=0.0, dropout=0.0, seed=0, noise_when_clear=True, read_range_m=None
+        )
+
+    def reading_nearer(self, longer: SensorLayout) -> SensorLayout:
+        """This layout's readings as the two-stage protocol gives them behind a primary that
+        reads ``longer`` (a layout this one :meth:`shortens`): ``longer``'s sensors, noise and
+        seed, read at this range, capped from ``longer``'s under noise
+        (:attr:`read_range_m`).
+
+        Raises:
+            InvalidArgument: This layout does not shorten ``longer``.
+        """
+        if not self.shortens(longer):
+            raise InvalidArgument(
+                f"sensor layout {self.name!r} ({self.range_cm:g} cm) is not {longer.name!r} "
+                f"({longer.range_cm:g} cm) read at a shorter range"
+            )
+        return replace(longer, name=self.name, range_m=self.range_m, read_range_m=longer.range_m)
+
+    def read_longer(self) -> SensorLayout:
+        """The sensors these readings are capped from (:attr:`read_range_m`), or this layout."""
+        if self.read_range_m is None:
+            return self
+        return replace(self, range_m=self.read_range_m, read_range_m=None)
 
     def range_sensors(self) -> SensorLayout:
         """The same range sensors without the joint inputs and the constant, and with the
@@ -397,6 +437,7 @@ class SensorLayout:
             **(
                 {"offset_cap_cm": self.offset_cap_cm} if self.offset_cap_cm != TARGET_CAP_CM else {}
             ),
+            **({"read_range_m": self.read_range_m} if self.read_range_m is not None else {}),
         }
 
     @classmethod
@@ -426,6 +467,7 @@ class SensorLayout:
                 data.get("bias_input", False),
                 data.get("noise_when_clear", True),
                 data.get("offset_cap_cm", TARGET_CAP_CM),
+                data.get("read_range_m"),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidArgument(f"not a sensor layout: {exc}") from exc
@@ -692,6 +734,77 @@ class LayoutSensors:
         return np.minimum(dist * 100.0, self.range_cm)
 
 
+@dataclass(frozen=True, eq=False)
+class NoiseStream:
+    """The sensor noise a batch of trials continues: trial ``i`` reads the noise stream of a
+    trial with its target and scene that started at ``start_q[i]`` and allows ``moves[i]``
+    moves, from that trial's observation ``offset[i]`` on.
+
+    Why: a secondary stage continues its primary's trial. :class:`~oscar_kit.controller.
+    TwoStageController` runs both stages in one trial of both budgets, whose noise the
+    secondary reads on after the primary's moves; the batched secondary stage (a trial of its
+    own, from where the primary ended) reads the same noise so (:func:`~oscar_kit.rollout.
+    run_secondary`).
+
+    Attributes:
+        start_q: Start of the trial each one continues [rad], (B, nq).
+        offset: Observations of that trial read before this one starts, (B,).
+        moves: The move budget of that trial, (B,): its stream holds ``moves + 1``
+            observations.
+
+    Raises:
+        InvalidArgument: The shapes disagree, or an offset is negative or past the stream.
+    """
+
+    start_q: FloatArray
+    offset: npt.NDArray[np.int64]
+    moves: npt.NDArray[np.int64]
+
+    def __post_init__(self) -> None:
+        start_q = np.asarray(self.start_q, dtype=np.float64)
+        offset = np.asarray(self.offset, dtype=np.int64)
+        moves = np.asarray(self.moves, dtype=np.int64)
+        b = len(offset)
+        if offset.shape != (b,) or moves.shape != (b,) or start_q.ndim != 2 or len(start_q) != b:
+            raise InvalidArgument(
+                f"a noise stream needs start_q (B, nq), offset (B,) and moves (B,); got "
+                f"{start_q.shape}, {offset.shape} and {moves.shape}"
+            )
+        if np.any(offset < 0) or np.any(offset > moves):
+            raise InvalidArgument("a noise stream's offsets must lie in [0, moves]")
+        object.__setattr__(self, "start_q", start_q)
+        object.__setattr__(self, "offset", offset)
+        object.__setattr__(self, "moves", moves)
+
+    def __len__(self) -> int:
+        return len(self.offset)
+
+    @classmethod
+    def own(cls, start_q: FloatArray, moves: int) -> NoiseStream:
+        """Trials reading their own noise, of a trial of ``moves`` moves, from its start."""
+        n = len(start_q)
+        return cls(start_q, np.zeros(n, np.int64), np.full(n, moves, np.int64))
+
+    def take(self, idx: npt.ArrayLike) -> NoiseStream:
+        """The streams of trials ``idx`` (integer indices)."""
+        rows = np.asarray(idx, dtype=np.int64)
+        return NoiseStream(self.start_q[rows], self.offset[rows], self.moves[rows])
+
+    def advanced(self, moves: npt.ArrayLike) -> NoiseStream:
+        """The same streams, ``moves`` (B,) observations on: where trials that made those
+        moves leave them."""
+        return NoiseStream(self.start_q, self.offset + np.asarray(moves, np.int64), self.moves)
+
+    @classmethod
+    def concatenate(cls, streams: Sequence[NoiseStream]) -> NoiseStream:
+        """One stream of all of ``streams``, in order."""
+        return cls(
+            np.concatenate([s.start_q for s in streams]),
+            np.concatenate([s.offset for s in streams]),
+            np.concatenate([s.moves for s in streams]),
+        )
+
+
 @dataclass(frozen=True)
 class TrialNoise:
     """The noise of a batch of trials' readings, drawn when they start: trial ``i``'s
@@ -710,20 +823,45 @@ class TrialNoise:
     when_clear: bool = True
 
     @classmethod
-    def draw(cls, layout: SensorLayout, keys: Sequence[Sequence[int]], reads: int) -> TrialNoise:
+    def draw(
+        cls,
+        layout: SensorLayout,
+        keys: Sequence[Sequence[int]],
+        reads: int,
+        stream: NoiseStream | None = None,
+    ) -> TrialNoise:
         """The noise of ``reads`` observations of each trial, from its own stream: the
         generator seeded by its key (:func:`trial_noise_keys`) draws its Gaussian noise, all
         observations at once, then its dropouts. So a trial's noise does not depend on the
-        other trials of its batch, nor on how many moves it makes."""
+        other trials of its batch, nor on how many moves it makes.
+
+        With a ``stream`` (trials that continue others, :class:`NoiseStream`), trial ``i``'s
+        generator draws the ``stream.moves[i] + 1`` observations of the trial it continues
+        and keeps ``reads`` of them from observation ``stream.offset[i]`` on.
+
+        Raises:
+            InvalidArgument: A continued stream has fewer than ``reads`` observations left.
+        """
         width = layout.n_sensors
         noise = np.zeros((len(keys), reads, width))
         missed = np.zeros((len(keys), reads, width), dtype=np.bool_)
+        if stream is not None and len(stream) != len(keys):
+            raise InvalidArgument(f"{len(keys)} trials, but a noise stream of {len(stream)}")
         for i, key in enumerate(keys):
             rng = np.random.default_rng(list(key))
+            first, total = 0, reads
+            if stream is not None:
+                first, total = int(stream.offset[i]), int(stream.moves[i]) + 1
+                if first + reads > total:
+                    raise InvalidArgument(
+                        f"trial {i} continues a noise stream of {total} observations from "
+                        f"observation {first}: {reads} more do not fit (a secondary stage "
+                        "reads the rest of its pair's trial, both stages' moves)"
+                    )
             if layout.noise_cm:
-                noise[i] = rng.normal(0.0, layout.noise_cm, size=(reads, width))
+                noise[i] = rng.normal(0.0, layout.noise_cm, size=(total, width))[first:][:reads]
             if layout.dropout:
-                missed[i] = rng.random((reads, width)) < layout.dropout
+                missed[i] = (rng.random((total, width)) < layout.dropout)[first:][:reads]
         return cls(noise, missed, layout.noise_when_clear)
 
     def rows(self, rows: IntArray) -> TrialNoise:
@@ -759,6 +897,7 @@ __all__ = [
     "PAPER_LAYOUT",
     "WORLD_SIX",
     "LayoutSensors",
+    "NoiseStream",
     "SensorLayout",
     "SensorSite",
     "TrialNoise",

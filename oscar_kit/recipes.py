@@ -259,6 +259,15 @@ _REFLEX_KNOBS = (
         "the primary's layout, ended 1.63 cm from the target instead of 0.74.",
     ),
     Knob(
+        "reflex_keep",
+        "best",
+        "beyond the paper",
+        "the reflex keeps the CMA-ES mean with the most selection trials within 10 cm without "
+        "a collision; in hand mode keeping its last mean instead made no difference "
+        "(+0.1 +- 0.8 points within 10 cm, -0.0 +- 0.4 collisions on validation, 5 runs; "
+        "docs/sensor_layouts.md): the hand reflex levels off within its 1,000 generations.",
+    ),
+    Knob(
         "reflex_blocked",
         0.5,
         "beyond the paper",
@@ -303,12 +312,15 @@ RECIPES: dict[str, Recipe] = {
                         "paper_camera",
                         "within the paper",
                         "the secondary reads the six hand sensors in the frame the primary's "
-                        "reflex turned them to. Behind a full-arm primary whose reflex grew the "
-                        "arm layout's rings in, it runs under that layout (a two-stage "
-                        "controller reads one) and reads only the six, the rings unconnected: "
-                        "over 3 runs it ends 0.76 +- 0.40 cm from the target where the primary "
-                        "ended within 10 cm (62.4% of all trials within 1 cm); evolved to read "
-                        "the rings as well, 1.69 +- 0.56 cm (34.2%) (docs/sensor_layouts.md).",
+                        "reflex turned them to, at 10 cm. Behind a full-arm primary whose "
+                        "reflex grew the arm layout's rings in at 20 cm, it runs under that "
+                        "layout read at 10 cm (the primary's readings capped) and reads only "
+                        "the six, the rings unconnected: over the full-arm reproduction's 10 "
+                        "runs it ends 0.92 +- 0.50 cm from the target where the primary ended "
+                        "within 10 cm (57.8% of all trials within 1 cm); behind the 10 cm "
+                        "primaries before, 0.76 +- 0.40 cm (62.4%, 3 runs), and evolved to "
+                        "read the rings as well, 1.69 +- 0.56 cm (34.2%) "
+                        "(docs/sensor_layouts.md).",
                     ),
                     Knob("reflex_generations", 0, "paper", "the reflex is a primary stage."),
                     Knob(
@@ -354,15 +366,33 @@ RECIPES: dict[str, Recipe] = {
                     ),
                     Knob(
                         "reflex_sensors",
-                        "arm_camera",
+                        "arm_camera_20cm",
                         "beyond the paper",
                         "in full-arm mode the reflex grows the arm layout's forearm rings into "
                         "the network beside the hand's six sensors, turned to the hand frame "
-                        "(the paper's section 6 puts sensors along the arm as its next step): "
-                        "with the two knobs below, over 10 runs paired with the recipe's "
+                        "(the paper's section 6 puts sensors along the arm as its next step), "
+                        "and reads them all at 20 cm instead of the paper's 10. At 10 cm "
+                        "(arm_camera), with the two knobs below, over 10 runs paired with the "
                         "paper_camera reflex, collisions on the validation protocol fell by "
-                        "3.0 +- 0.6 points (17.6% -> 14.6%; test 17.0% -> 14.1%), every run "
-                        "gaining, reaching unchanged (docs/sensor_layouts.md).",
+                        "3.0 +- 0.6 points (17.6% -> 14.6%; test 17.0% -> 14.1%), reaching "
+                        "unchanged; at 20 cm, keeping the last mean, over the same 10 runs "
+                        "paired with that 10 cm reflex, by 5.9 +- 0.9 more (14.6% -> 8.7%; "
+                        "test 14.1% -> 8.3%), every run gaining, for 2.1 +- 0.4 points of "
+                        "reaching (74.6% -> 72.5%; test 72.4% -> 69.6%). Five collisions in "
+                        "six were unseen one move before the hit at 10 cm "
+                        "(docs/sensor_layouts.md).",
+                    ),
+                    Knob(
+                        "reflex_keep",
+                        "last",
+                        "beyond the paper",
+                        "the full-arm reflex keeps its last generation's mean: at 20 cm the "
+                        "selection score (trials within 10 cm without a collision) peaks "
+                        "early in some runs, and the mean it keeps collides more (run 1: "
+                        "generation 200, 13.4% on validation; its last mean 8.1%). Over 5 runs "
+                        "paired, at 20 cm, collisions on validation 10.3% -> 8.6%, reaching "
+                        "+0.3 points; at 10 cm, over 10 runs, -0.6 +- 0.8 collision points "
+                        "(docs/sensor_layouts.md).",
                     ),
                     Knob(
                         "reflex_blocked_rule",

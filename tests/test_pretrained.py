@@ -8,8 +8,9 @@ that alters them is noticed.
 The hand primary is run 3 of the sweep that measured ``full_step_at=0.8`` with the recipe's
 other settings (``reproduce`` read it back as its run 3); so its command names the sweep, and
 the test checks its recorded settings against the recipe instead. The full-arm primary is, in
-the same way, run 0 of the sweep that measured the arm layout's reflex
-(``docs/sensor_layouts.md``), read back by ``reproduce`` as its run 0.
+the same way, run 9 of the sweep that measured the arm layout's reflex at 20 cm
+(``docs/sensor_layouts.md``), read back by ``reproduce`` as its run 9; its secondary was
+evolved with the recipe's secondary stage behind it and read back too.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from oscar_kit.network import network_digest
 from oscar_kit.pretrained import pretrained_two_stage
 from oscar_kit.recipes import get_recipe
 
-SHIPPED_SEED = {"hand": 3, "full_arm": 0}
+SHIPPED_SEED = {"hand": 3, "full_arm": 9}
 
 
 def test_shipped_controllers_and_provenance() -> None:
@@ -39,16 +40,16 @@ def test_shipped_controllers_and_provenance() -> None:
             meta = net.metadata
             assert meta["mode"] == mode and meta["seed"] == SHIPPED_SEED[mode]
             command = meta["provenance"]["command"]
-            assert command.startswith(
-                (".venv/bin/oscar-kit evolve", ".venv/bin/oscar-kit reproduce", "oscar-kit ")
-            )
+            # The console script, or the same CLI as a module (python -m oscar_kit.cli).
+            program = command.split(" ", 1)[0]
+            assert program.endswith(("oscar-kit", "oscar_kit/cli.py")), command
             assert net.joint_limits == "saturate"
             if stage == "primary":
                 _assert_default_recipe_primary(meta, mode)
             if (stage, mode) == ("primary", "hand"):
                 assert command == f"oscar-kit sweep (variant fs08, seed {meta['seed']})"
             elif (stage, mode) == ("primary", "full_arm"):
-                assert command == f"oscar-kit sweep (variant fa_arm1200sc, seed {meta['seed']})"
+                assert command == f"oscar-kit sweep (variant fa_arm20sc_last, seed {meta['seed']})"
             else:
                 # Evolved with the default recipe, under saturating limits.
                 assert "recipe default" in command
@@ -64,6 +65,7 @@ def _assert_default_recipe_primary(meta: dict, mode: str) -> None:
     assert meta["polish"]["polish_generations"] == want["polish_generations"]
     for key in ("reflex_generations", "reflex_sensors", "reflex_blocked", "reflex_penalty"):
         assert meta["reflex"][key] == want[key], key
+    assert meta["reflex"].get("reflex_keep", "best") == want["reflex_keep"]
     assert meta["reflex"]["reflex_blocked_rule"] == want.get("reflex_blocked_rule", "hand_path")
 
 
@@ -114,18 +116,21 @@ def test_two_stage_hand_on_the_full_protocol(robot) -> None:
 
 def test_full_arm_controllers_on_the_full_protocol(robot) -> None:
     # The primary's reflex grew the arm layout's forearm rings into it beside the hand-frame
-    # sensors (17 inputs); its secondary runs under the same layout and reads only the six.
-    for stage in ("primary", "secondary"):
-        net = ok.load_pretrained(stage, "full_arm")
-        assert (net.layout.name, net.n_inputs) == ("arm_camera", 17)
+    # sensors, all read at 20 cm (17 inputs); its secondary runs under the same layout read at
+    # 10 cm and reads only the six.
+    primary_net = ok.load_pretrained("primary", "full_arm")
     secondary = ok.load_pretrained("secondary", "full_arm")
+    assert (primary_net.layout.name, primary_net.n_inputs) == ("arm_camera_20cm", 17)
+    assert (secondary.layout.name, secondary.n_inputs) == ("arm_camera_20cm@10cm", 17)
+    assert secondary.layout.shortens(primary_net.layout)
     assert secondary.metadata["evolved_sensors"]["name"] == "paper_camera"
     assert not secondary.w_in[:, 9:].any() and secondary.w_in[:, 3:9].any()
-    primary = ok.evaluate(ok.load_pretrained("primary", "full_arm"), mode="full_arm", robot=robot)
-    assert primary.pct_within_10cm == pytest.approx(74.617, abs=1e-3)
-    assert primary.pct_collision == pytest.approx(13.799, abs=1e-3)
-    assert primary.mean_final_distance_cm == pytest.approx(18.682, abs=1e-3)
+    primary = ok.evaluate(primary_net, mode="full_arm", robot=robot)
+    assert primary.pct_within_10cm == pytest.approx(71.210, abs=1e-3)
+    assert primary.pct_collision == pytest.approx(10.392, abs=1e-3)
+    assert primary.mean_final_distance_cm == pytest.approx(18.637, abs=1e-3)
     both = ok.evaluate(pretrained_two_stage("full_arm"), mode="full_arm", robot=robot, max_moves=80)
     assert both.pct_within_10cm == pytest.approx(80.409, abs=1e-3)
-    assert both.pct_within_1cm == pytest.approx(73.935, abs=1e-3)
-    assert both.mean_final_distance_cm == pytest.approx(13.873, abs=1e-3)
+    assert both.pct_within_1cm == pytest.approx(53.492, abs=1e-3)
+    assert both.pct_collision == pytest.approx(14.651, abs=1e-3)
+    assert both.mean_final_distance_cm == pytest.approx(14.957, abs=1e-3)

@@ -9,6 +9,7 @@ from oscar_kit.errors import OscarError
 from oscar_kit.evolution import EvolutionConfig
 from oscar_kit.evolution.config import STAGES
 from oscar_kit.recipes import RECIPES, get_recipe, knob_table, recipe_config
+from oscar_kit.world.layout import get_layout
 
 
 def test_paper_recipe_is_the_papers_settings() -> None:
@@ -53,14 +54,17 @@ def test_default_recipe_and_overrides() -> None:
     assert recipe_config("default", stage="secondary", primary_path="p.npz").sensors == (
         "paper_camera"
     )
-    # Full-arm mode: the reflex grows the arm layout's rings in beside the turned six, trained
-    # on the trials where the links collide, for longer; the secondary reads the turned six
-    # (run under its primary's layout, whose first sensors they are).
+    # Full-arm mode: the reflex grows the arm layout's rings in beside the turned six, all read
+    # at 20 cm, trained on the trials where the links collide, for longer, keeping its last
+    # mean; the secondary reads the turned six at 10 cm (run under its primary's layout,
+    # whose first sensors they are, nearer).
     assert default.reflex_generations == 1200 and default.sensors == "paper"
-    assert default.reflex_sensors == "arm_camera"
+    assert default.reflex_sensors == "arm_camera_20cm" and default.reflex_keep == "last"
+    assert hand.reflex_sensors == "paper_camera" and hand.reflex_keep == "best"
     assert default.reflex_blocked_rule == "start_collides"
     assert hand.reflex_blocked_rule == "hand_path"
     assert full_arm_secondary.sensors == "paper_camera"
+    assert get_layout("arm_camera").shortens(get_layout("arm_camera_20cm"))
     arm = recipe_config("default", sensors="arm")
     assert arm.sensors == "arm" and arm.reflex_sensors is None and arm.reflex_generations
     # The full step at a magnitude of 0.8: the primaries of both modes (measured in each); the

@@ -11,7 +11,7 @@ import cma
 import numpy as np
 import pytest
 
-from oscar_kit.errors import InvalidArgument, UnknownName
+from oscar_kit.errors import FileFormatError, InvalidArgument, UnknownName
 from oscar_kit.evolution import HISTORY_COLUMNS, EvolutionConfig, EvolutionRun, generations_to
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.sane import SANEParams
@@ -66,6 +66,31 @@ def test_same_seed_identical_history_and_resume_is_exact(robot, tmp_path) -> Non
     assert np.array_equal(resumed.best.weights, full.best.weights)
     other = EvolutionRun(_config(seed=4), tmp_path / "d", robot=robot, progress=False).run()
     assert _strip(other.history) != _strip(full.history)
+
+
+def test_a_resumed_run_records_the_command_that_started_it_and_each_resume(robot, tmp_path) -> None:
+    out = tmp_path / "run"
+    EvolutionRun(_config(), out, robot=robot, progress=False, command="first").run(stop_after=2)
+    for command in ("second", "third"):
+        run = EvolutionRun(_config(), out, robot=robot, progress=False, command=command)
+        result = run.run(resume=True, stop_after=2 if command == "second" else None)
+    provenance = result.best.metadata["provenance"]
+    assert provenance["command"] == "first" and "started_by" not in provenance
+    assert [c["command"] for c in provenance["resumed_by"]] == ["second", "third"]
+    assert all(len(c["git"]) == 40 for c in provenance["resumed_by"])
+    saved = ControllerNetwork.load(out / "best.npz").metadata["provenance"]
+    assert saved == provenance
+    # A fresh run records itself alone; a run resumed from a checkpoint that predates the
+    # record says its first command is unknown.
+    fresh = EvolutionRun(_config(), tmp_path / "fresh", robot=robot, progress=False, command="x")
+    assert "resumed_by" not in fresh.run().best.metadata["provenance"]
+    (out / "commands.json").unlink()
+    run = EvolutionRun(_config(), out, robot=robot, progress=False, command="fourth")
+    provenance = run.run(resume=True).best.metadata["provenance"]
+    assert provenance["command"] == "fourth" and "not recorded" in provenance["started_by"]
+    (out / "commands.json").write_text("{")
+    with pytest.raises(FileFormatError, match="commands.json"):
+        EvolutionRun(_config(), out, robot=robot, progress=False).run(resume=True)
 
 
 def test_resume_refuses_another_run(robot, tmp_path) -> None:

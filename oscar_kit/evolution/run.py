@@ -157,9 +157,13 @@ def _atomic_write_text(path: Path, text: str) -> None:
     atomic_write_text(path, text)
 
 
+#: The commands that started and resumed a run, in order, with the source tree's revision at
+#: each (a run's networks record them as their provenance).
+COMMANDS = "commands.json"
 #: The files of a run in its folder (``overwrite`` removes exactly these).
 RUN_FILES = (
     CHECKPOINT,
+    COMMANDS,
     "config.json",
     "history.csv",
     "history.json",
@@ -201,6 +205,10 @@ class EvolutionRun:
         self.robot = Oscar6() if robot is None else robot
         self.progress = progress
         self.command = " ".join(sys.argv) if command is None else command
+        #: This run's commands so far (:data:`COMMANDS`): this one, until a resume reads the
+        #: ones before it.
+        self._commands: list[dict[str, str]] = [{"command": self.command, "git": git_revision()}]
+        self._first_recorded = True
         self.sane = HierarchicalSANE(config.params)
         self.primary: ControllerNetwork | None = None
         if config.stage == "secondary" and config.primary_path is not None:
@@ -423,13 +431,42 @@ class EvolutionRun:
             "test": test,
             "primary": self.config.primary_path,
             "primary_digest": None if self.primary is None else network_digest(self.primary),
-            "provenance": {
-                "command": self.command,
-                "oscar_kit_version": __version__,
-                "git": git_revision(),
-                "packages": package_versions(),
-            },
+            "provenance": self._provenance(__version__),
         }
+
+    def _provenance(self, version: str) -> dict[str, Any]:
+        """The command that started the run and its source revision; the commands that
+        resumed it, if any, with theirs; this version and the packages'."""
+        first, *later = self._commands
+        out: dict[str, Any] = {
+            "command": first["command"],
+            "oscar_kit_version": version,
+            "git": first["git"],
+            "packages": package_versions(),
+        }
+        if not self._first_recorded:
+            out["started_by"] = "not recorded (the run's checkpoint predates the record)"
+        if later:
+            out["resumed_by"] = later
+        return out
+
+    def _read_commands(self) -> None:
+        """Put the commands recorded in the folder before this one (a resume)."""
+        path = self.out_dir / COMMANDS
+        if not path.is_file():
+            # A checkpoint written before runs kept their commands: the first is unknown.
+            self._first_recorded = False
+            return
+        try:
+            saved = json.loads(path.read_text())
+            before = [
+                {"command": str(c["command"]), "git": str(c["git"])} for c in saved["commands"]
+            ]
+            first_recorded = bool(saved.get("first_recorded", True))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise FileFormatError(f"{str(path)!r} is damaged: {exc!r}") from exc
+        self._commands = [*before, *self._commands[-1:]]
+        self._first_recorded = first_recorded
 
     # ------------------------------------------------------------------ files
     def _save_checkpoint(self, progress: _Progress, elapsed: float) -> None:
@@ -567,6 +604,7 @@ class EvolutionRun:
         cfg = self.config
         elapsed = 0.0
         if resume and (self.out_dir / CHECKPOINT).is_file():
+            self._read_commands()
             progress, elapsed = self._load_checkpoint()
         elif resume:
             raise FileFormatError(f"--resume: no checkpoint in {str(self.out_dir)!r}")
@@ -575,6 +613,8 @@ class EvolutionRun:
             progress = _Progress(state, [], None, -1, {})
         # Written only now that a checkpoint to resume (if any) has been accepted.
         _atomic_write_text(self.out_dir / "config.json", json.dumps(cfg.to_dict(), indent=1))
+        commands = {"commands": self._commands, "first_recorded": self._first_recorded}
+        _atomic_write_text(self.out_dir / COMMANDS, json.dumps(commands, indent=1))
         bar = None
         if self.progress:
             from tqdm import tqdm

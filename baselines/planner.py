@@ -4,21 +4,24 @@ At the start of each trial (:meth:`PlannerController.begin`, which :meth:`oscar_
 .rollout` calls with the task) it plans in the space of the three controlled joints, within
 their limits, from the start to an inverse-kinematics solution of the target
 (:class:`oscar_kit.ik.ElbowArmIK`; every solution that is within the limits and collision-free
-is a goal), with the task's scene checked by python-fcl (:class:`oscar_kit.CollisionChecker`)
-as the validity checker: by default under the task's own collision mode (the whole arm in
-``"full_arm"`` mode; the hand sphere in the paper's ``"hand"`` mode, where the planner is then
-the reference for what a controller that knows the scene reaches under the paper's rule), or
-under a fixed ``collision_mode``. The
-simplified path is then cut into moves of at most the step limit per joint and executed under
-the task's own rules, so a path that grazes an obstacle between OMPL's checks still counts as a
-collision. It sees every obstacle: the upper reference for avoidance, as DLS (which sees none)
-is the lower.
+is a goal). Where none is (in full-arm mode a link may lie in the box or on the floor with the
+hand on the target), it plans to the free solutions of the nearest hand positions within
+``near_cm`` of the target instead (:func:`free_goals`). The validity checker is the task's
+scene checked by python-fcl (:class:`oscar_kit.CollisionChecker`): by default under the task's
+own collision mode (the whole arm in ``"full_arm"`` mode; the hand sphere in the paper's
+``"hand"`` mode, where the planner is then the reference for what a controller that knows the
+scene reaches under the paper's rule), or under a fixed ``collision_mode``. The simplified path
+is then cut into moves of at most the step limit per joint, and the moves are checked with the
+task's own rule (:meth:`oscar_kit.ReachTask.check_move`, whose sub-steps are finer than OMPL's
+checks along an edge): a path that grazes an obstacle between OMPL's checks, or needs more
+moves than the trial allows, is planned again (``attempts``). It sees every obstacle: the
+upper reference for avoidance, as DLS (which sees none) is the lower.
 
 Seeds: OMPL's random generator is process-wide and takes its seed once, before any planner
 exists. The first :class:`PlannerController` of a process seeds it; trials evaluated in the same
 order in a fresh process (as ``oscar-kit evaluate --baseline planner`` does) give the same
-paths. Planning stops at the first solution or at ``timeout_s``; a trial whose planning timed
-out without a solution stops at its start.
+paths. Each plan stops at its first solution or at ``timeout_s``; a trial with no path that
+passes after ``attempts`` plans stops at its start.
 
 Needs ``pip install ompl`` (the ``planner`` extra).
 """
@@ -28,6 +31,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -42,6 +46,72 @@ from oscar_kit.robot import Oscar6
 FloatArray = npt.NDArray[np.float64]
 
 _SEED: list[int] = []
+
+#: The shells searched around a target that no free configuration reaches [m]: half a
+#: centimetre, then every centimetre out to ``near_m`` (:func:`free_goals`).
+_SHELL_STEP_M = 0.01
+_FIRST_SHELL_M = 0.005
+#: Points per shell (:func:`sphere_directions`).
+DIRECTIONS_PER_SHELL = 200
+
+
+def sphere_directions(n: int) -> FloatArray:
+    """``n`` unit vectors spread evenly over the sphere (a Fibonacci lattice), shape (n, 3)."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise InvalidArgument(f"the number of directions must be an integer >= 1, got {n!r}")
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    phi = math.pi * (3.0 - math.sqrt(5.0)) * i
+    r = np.sqrt(1.0 - z * z)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def free_goals(
+    robot: Oscar6,
+    checker: CollisionChecker,
+    target: FloatArray,
+    base_q: FloatArray,
+    *,
+    near_m: float = 0.10,
+    directions: FloatArray | None = None,
+    ik: ElbowArmIK | None = None,
+) -> tuple[FloatArray, float]:
+    """The collision-free configurations of the controlled joints nearest ``target``.
+
+    First every inverse-kinematics solution of the target itself that is within the limits
+    and free under ``checker`` (the other joints as in ``base_q``); if there is none, those of
+    the points of the nearest shell around the target (radius 0.5 cm, then 1, 2, ... cm up to
+    ``near_m``, :data:`DIRECTIONS_PER_SHELL` points each unless ``directions`` are given)
+    that has any. The shells are a search, not a proof: a free pocket smaller than their
+    spacing can be missed.
+
+    Returns:
+        The goals, shape (k, 3) [rad], and their hand's distance from the target [m] (0 at
+        the target; ``inf`` with no goals when nothing within ``near_m`` is free).
+    """
+    solver = ElbowArmIK(robot) if ik is None else ik
+    ctrl = list(robot.controlled)
+
+    def free(point: FloatArray) -> list[FloatArray]:
+        out = []
+        for q in solver.solutions(point):
+            full = base_q.copy()
+            full[ctrl] = q
+            if robot.within_limits(full) and not checker.in_collision(full):
+                out.append(q)
+        return out
+
+    goals = free(target)
+    if goals:
+        return np.array(goals), 0.0
+    units = sphere_directions(DIRECTIONS_PER_SHELL) if directions is None else directions
+    radius = _FIRST_SHELL_M
+    while radius <= near_m + 1e-12:
+        goals = [q for u in units for q in free(target + radius * u)]
+        if goals:
+            return np.array(goals), radius
+        radius = _SHELL_STEP_M * (math.floor(radius / _SHELL_STEP_M + 1e-9) + 1)
+    return np.zeros((0, 3)), math.inf
 
 
 def _ompl() -> tuple[Any, Any, Any]:
@@ -69,11 +139,22 @@ class PlannerController:
         resolution_deg: Joint-space spacing of OMPL's validity checks along an edge [deg].
         collision_mode: The collision model the planner plans against: ``None`` (the task's
             mode), ``"full_arm"`` or ``"hand"``.
+        attempts: Plan up to this many times until a path fits in the trial's moves
+            (RRT-Connect's paths are feasible, not short) and its moves pass the task's own
+            collision check (finer than OMPL's checks every ``resolution_deg``), keeping the
+            passing path with the fewest moves; 1: the first path, if it passes.
+        near_cm: Where no configuration with the hand on the target is free (in full-arm
+            mode a link may be in the box or on the floor there), plan to the nearest free
+            one within this distance of the target [cm] (:func:`free_goals`); 0: plan to the
+            target or not at all.
 
     Attributes:
-        history: One record per planned trial: ``solved``, ``no_goal`` (no inverse-kinematics
-            solution of the target is within the limits and collision-free), ``planning_time_s``,
-            ``path_length_rad`` (joint-space length of the executed path) and ``moves``.
+        history: One record per planned trial: ``solved``, ``no_goal`` (no configuration
+            within ``near_cm`` of the target is within the limits and collision-free),
+            ``goal_distance_cm`` (the planned goal's hand from the target; ``inf`` with no
+            goal), ``attempts`` (the plans made), ``rejected`` (the paths whose moves the
+            task's check refused), ``planning_time_s``, ``path_length_rad``
+            (joint-space length of the executed path) and ``moves``.
     """
 
     name = "planner"
@@ -87,10 +168,20 @@ class PlannerController:
         step_limit_deg: float = PRIMARY_STEP_DEG,
         resolution_deg: float = 1.0,
         collision_mode: str | None = None,
+        near_cm: float = 10.0,
+        attempts: int = 5,
     ) -> None:
         check_positive(
             timeout_s=timeout_s, step_limit_deg=step_limit_deg, resolution_deg=resolution_deg
         )
+        if isinstance(near_cm, bool) or not isinstance(near_cm, int | float):
+            raise InvalidArgument(f"near_cm must be a number >= 0 [cm], got {near_cm!r}")
+        if not (math.isfinite(near_cm) and near_cm >= 0.0):
+            raise InvalidArgument(f"near_cm must be a finite number >= 0 [cm], got {near_cm!r}")
+        self.near_m = float(near_cm) / 100.0
+        if isinstance(attempts, bool) or not isinstance(attempts, int) or attempts < 1:
+            raise InvalidArgument(f"attempts must be an integer >= 1, got {attempts!r}")
+        self.attempts = attempts
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise InvalidArgument(f"seed must be an integer >= 0, got {seed!r}")
         self.collision_mode: Mode | None = (
@@ -106,6 +197,9 @@ class PlannerController:
         self._checkers: dict[tuple[int, str], CollisionChecker] = {}
         self._moves: list[FloatArray] = []
         self._no_goal = False
+        self._goal_distance_m = math.inf
+        self._attempts = 0
+        self._rejected = 0
         self.history: list[dict[str, float]] = []
         _, _, ou = _ompl()
         if not _SEED:
@@ -127,7 +221,24 @@ class PlannerController:
         checker = self._checker(task.scene, self.collision_mode or task.mode)
         started = time.perf_counter()
         self._no_goal = False
-        path = self._plan(checker, np.asarray(start_q, dtype=np.float64), np.asarray(target))
+        self._goal_distance_m = math.inf
+        self._attempts = 0
+        self._rejected = 0
+        q0 = np.asarray(start_q, dtype=np.float64)
+
+        def executes(path: FloatArray) -> bool:
+            """Whether the path's moves pass the task's own check (its sub-steps are finer
+            than OMPL's checks along an edge)."""
+            here = q0
+            for waypoint in self._cut(path):
+                there = here.copy()
+                there[self._ctrl] = waypoint
+                if task.check_move(here, there)[0] is not None:
+                    return False
+                here = there
+            return True
+
+        path = self._plan(checker, q0, np.asarray(target), task.max_moves, executes)
         elapsed = time.perf_counter() - started
         self._moves = [] if path is None else self._cut(path)
         length = (
@@ -137,6 +248,9 @@ class PlannerController:
             {
                 "solved": float(path is not None),
                 "no_goal": float(self._no_goal),
+                "goal_distance_cm": 100.0 * self._goal_distance_m,
+                "attempts": float(self._attempts),
+                "rejected": float(self._rejected),
                 "planning_time_s": elapsed,
                 "path_length_rad": length,
                 "moves": float(len(self._moves)),
@@ -165,12 +279,21 @@ class PlannerController:
         return bool(self.robot.within_limits(q)) and not checker.in_collision(q)
 
     def _plan(
-        self, checker: CollisionChecker, start_q: FloatArray, target: FloatArray
+        self,
+        checker: CollisionChecker,
+        start_q: FloatArray,
+        target: FloatArray,
+        max_moves: int,
+        executes: Callable[[FloatArray], bool],
     ) -> FloatArray | None:
-        """Joint-space waypoints (k, 3) [rad] from the start to a goal, or ``None``."""
+        """Joint-space waypoints (k, 3) [rad] from the start to a goal, or ``None``: the
+        first path that ``executes`` and fits in ``max_moves`` moves, else the shortest in
+        moves of the ``attempts`` plans that execute."""
         ob, og, _ = _ompl()
-        goals = [g for g in self.ik.solutions(target) if self._free(checker, g, start_q)]
-        if not goals:
+        goals, self._goal_distance_m = free_goals(
+            self.robot, checker, target, start_q, near_m=self.near_m, ik=self.ik
+        )
+        if not len(goals):
             self._no_goal = True
             return None
         lo, hi = self.robot.lower[self._ctrl], self.robot.upper[self._ctrl]
@@ -201,12 +324,25 @@ class PlannerController:
             goal_states.addState(state)
         setup.setGoal(goal_states)
         setup.setPlanner(og.RRTConnect(info))
-        solved = setup.solve(self.timeout_s)
-        if not solved or str(solved) != "Exact solution":
-            return None
-        setup.simplifySolution()
-        states = setup.getSolutionPath().getStates()
-        return np.array([[s[i] for i in range(n)] for s in states])
+        best: FloatArray | None = None
+        for attempt in range(self.attempts):
+            if attempt:
+                setup.clear()  # forget the last plan; start, goals and planner stay
+            self._attempts += 1
+            solved = setup.solve(self.timeout_s)
+            if not solved or str(solved) != "Exact solution":
+                continue
+            setup.simplifySolution()
+            states = setup.getSolutionPath().getStates()
+            path = np.array([[s[i] for i in range(n)] for s in states])
+            if not executes(path):
+                self._rejected += 1
+                continue
+            if best is None or len(self._cut(path)) < len(self._cut(best)):
+                best = path
+            if len(self._cut(best)) <= max_moves:
+                break
+        return best
 
     def _cut(self, path: FloatArray) -> list[FloatArray]:
         """The path as moves of at most the step limit per joint (the waypoints after each)."""
@@ -217,4 +353,4 @@ class PlannerController:
         return moves
 
 
-__all__ = ["PlannerController"]
+__all__ = ["DIRECTIONS_PER_SHELL", "PlannerController", "free_goals", "sphere_directions"]

@@ -176,6 +176,25 @@ class Controller(Protocol):
         ...
 
 
+def check_handover_gate(within_cm: float | None) -> float:
+    """A two-stage hand-over gate [cm] as a float (``None``: no gate, ``inf``).
+
+    Raises:
+        InvalidArgument: Not a number > 0 (or ``None``).
+    """
+    if within_cm is None:
+        return math.inf
+    if (
+        isinstance(within_cm, bool)
+        or not isinstance(within_cm, int | float)
+        or not within_cm > 0.0  # NaN too
+    ):
+        raise InvalidArgument(
+            f"handover_within_cm must be a number > 0 [cm] or None (no gate), got {within_cm!r}"
+        )
+    return float(within_cm)
+
+
 class TwoStageController:
     """The paper's primary-then-secondary control (§4.1): the primary moves the arm until it
     stops or has made ``max_primary_moves`` moves, then the secondary takes over from there
@@ -188,6 +207,11 @@ class TwoStageController:
     Both stages read one sensor layout, the primary's, or the secondary reads the primary's
     sensors at a shorter range (:meth:`~oscar_kit.world.layout.SensorLayout.shortens`; e.g. a
     10 cm secondary behind a 20 cm primary): its readings are then the primary's capped.
+
+    ``handover_within_cm`` (*beyond the paper*, whose secondary takes over wherever the primary
+    stopped) gates the hand-over: where the primary ends that far or farther from the target,
+    the secondary does not take over and the arm stays where the primary left it. ``None``:
+    no gate.
     """
 
     name = "primary+secondary"
@@ -198,8 +222,12 @@ class TwoStageController:
         secondary: Controller,
         max_primary_moves: int = 40,
         max_secondary_moves: int = 40,
+        handover_within_cm: float | None = None,
     ) -> None:
         from oscar_kit.reach.rules import ReachRules, same_sensors
+
+        self.handover_within_cm = handover_within_cm
+        self._gate_m = check_handover_gate(handover_within_cm) / 100.0
 
         rules = [getattr(stage, "rules", None) for stage in (primary, secondary)]
         #: The secondary's layout and the primary's when the secondary reads the primary's
@@ -228,10 +256,12 @@ class TwoStageController:
         #: The joint-limit rule the primary records (evolved networks do), else ``None``.
         self.joint_limits: str | None = getattr(primary, "joint_limits", None)
         self.switch_move: int | None = None
+        self._gated = False
 
     def reset(self) -> None:
         """Start a trial in the primary stage."""
         self.switch_move = None
+        self._gated = False
         for stage in (self.primary, self.secondary):
             reset = getattr(stage, "reset", None)
             if callable(reset):
@@ -239,11 +269,17 @@ class TwoStageController:
 
     def act(self, observation: Observation) -> Action:
         """Primary until it stops or runs out of moves, then secondary."""
+        if self._gated:
+            return Action.halt(3)
         if self.switch_move is None:
             if observation.move < self.max_primary_moves:
                 action = self.primary.act(observation)
                 if not action.stop:
                     return action
+            away = float(np.linalg.norm(np.asarray(observation.hand) - observation.target))
+            if not away < self._gate_m:
+                self._gated = True  # the gate keeps the secondary out: the trial ends here
+                return Action.halt(3)
             self.switch_move = observation.move
         if observation.move - self.switch_move >= self.max_secondary_moves:
             return Action.halt(3)
@@ -341,6 +377,7 @@ __all__ = [
     "TwoStageController",
     "camera_offsets_m",
     "capped_offsets_cm",
+    "check_handover_gate",
     "decode_action",
     "decode_actions",
     "validate_action",

@@ -60,9 +60,17 @@ def load_pretrained(stage: str = "primary", mode: Mode = "hand") -> ControllerNe
         return ControllerNetwork.load(file)
 
 
-def pretrained_two_stage(mode: Mode = "hand") -> TwoStageController:
-    """The shipped primary followed by the shipped secondary of ``mode``."""
-    return TwoStageController(load_pretrained("primary", mode), load_pretrained("secondary", mode))
+def pretrained_two_stage(
+    mode: Mode = "hand", *, handover_within_cm: float | None = None
+) -> TwoStageController:
+    """The shipped primary followed by the shipped secondary of ``mode`` (the secondary taking
+    over only where the primary ended less than ``handover_within_cm`` from the target, if
+    given: :class:`~oscar_kit.controller.TwoStageController`)."""
+    return TwoStageController(
+        load_pretrained("primary", mode),
+        load_pretrained("secondary", mode),
+        handover_within_cm=handover_within_cm,
+    )
 
 
 __all__ = ["load_pretrained", "pretrained_names", "pretrained_two_stage"]

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import oscar_kit as ok
+from oscar_kit.controller import TwoStageController
 from oscar_kit.pretrained import pretrained_two_stage
 from oscar_kit.rollout.evaluate import evaluate_networks
 
@@ -71,6 +72,38 @@ def test_a_noisy_two_stage_report_equals_serial(robot, mode) -> None:
     _compare(fast, slow)
     clean = evaluate_networks(primary, secondary, robot=robot, targets=targets)
     assert fast.mean_final_distance_cm != pytest.approx(clean.mean_final_distance_cm, 1e-6)
+
+
+@pytest.mark.parametrize("mode", ["hand", "full_arm"])
+def test_a_gated_two_stage_report_equals_serial(robot, mode) -> None:
+    """With a hand-over gate the secondary stays out of the trials the primary ended that far
+    away, on both paths; those trials end where the primary ended."""
+    from oscar_kit.evaluation import protocol_trials
+    from oscar_kit.rollout import BatchedBackend, TrialBatch
+    from oscar_kit.rollout.evaluate import _two_stage
+
+    primary, secondary = ok.load_pretrained("primary", mode), ok.load_pretrained("secondary", mode)
+    targets = ok.paper_targets().test[:12]
+    gate = 15.0
+    fast = evaluate_networks(
+        primary, secondary, robot=robot, targets=targets, handover_within_cm=gate
+    )
+    pair = pretrained_two_stage(mode, handover_within_cm=gate)
+    slow = ok.evaluate(pair, robot=robot, targets=targets, max_moves=80)
+    _compare(fast, slow)
+    trials, _ = protocol_trials(robot, 0, targets)
+    both = _two_stage(
+        BatchedBackend(robot), primary, secondary, TrialBatch.from_trials(trials), primary.rules
+    )
+    far = both.handed_over & (both.primary.final_distance_cm >= gate)
+    assert far.any()  # the gate has trials to keep the secondary out of
+    final = np.where(far, both.primary.final_distance_cm, both.secondary.final_distance_cm)
+    assert fast.mean_final_distance_cm == pytest.approx(final.mean(), rel=1e-12)
+    ungated = evaluate_networks(primary, secondary, robot=robot, targets=targets)
+    assert fast.mean_final_distance_cm != pytest.approx(ungated.mean_final_distance_cm)
+    for bad in (0.0, -3.0, float("nan"), "10", True):
+        with pytest.raises(ok.OscarError, match="handover_within_cm"):
+            TwoStageController(primary, secondary, handover_within_cm=bad)
 
 
 def test_a_noisy_secondary_stage_is_the_same_on_every_backend(robot) -> None:

@@ -45,6 +45,7 @@ def _two_stage(
     secondary: ControllerNetwork,
     batch: TrialBatch,
     rules: ReachRules,
+    handover_within_cm: float | None = None,
 ) -> SecondaryResult:
     """The primary under ``rules``, then the secondary where it stopped or made its moves (the
     same rules at the secondary's step limit, its magnitudes decoded as the secondary records:
@@ -68,6 +69,7 @@ def _two_stage(
         ),
         primary_rules=rules,
         handover="stopped",
+        handover_within_cm=handover_within_cm,
     )
 
 
@@ -85,6 +87,7 @@ def evaluate_networks(
     rules: ReachRules | None = None,
     scenes: Sequence[Scene] | None = None,
     scene_offset: int = 0,
+    handover_within_cm: float | None = None,
 ) -> Report:
     """The test protocol for a network (or a primary then a secondary) on ``backend``.
 
@@ -94,6 +97,9 @@ def evaluate_networks(
     the same trials); they are the backend's scenes ``scene_offset`` on. The rules are the
     primary's recorded ones (:attr:`ControllerNetwork.rules`) unless ``rules`` is given;
     ``mode``, ``max_moves`` and ``joint_limits`` change single settings.
+    ``handover_within_cm`` gates the secondary as
+    :class:`~oscar_kit.controller.TwoStageController` does (*beyond the paper*; ``None``: no
+    gate).
     """
     rules = replay_rules(primary, rules, mode, None, max_moves, joint_limits)
     started = time.perf_counter()
@@ -113,13 +119,14 @@ def evaluate_networks(
     else:
         # One layout for both stages, or the primary's nearer (TwoStageController's rule).
         check_sensors(secondary, rules, nearer=True)
-        both = _two_stage(backend, primary, secondary, batch, rules)
+        both = _two_stage(backend, primary, secondary, batch, rules, handover_within_cm)
         final = both.secondary
         budget = 2 * rules.max_moves
         moves = both.primary.moves + np.where(both.handed_over, final.moves, 0)
-        # evaluate() runs the pair in one task of 2 * max_moves moves: a secondary that spends
-        # its budget before the task's limit is halted by the controller ("stopped").
-        halted = both.handed_over & (final.outcome == CODE_MAX_MOVES) & (moves < budget)
+        # evaluate() runs the pair in one task of 2 * max_moves moves: a stage that spends its
+        # budget before the task's limit (a secondary, or a primary the gate keeps the
+        # secondary from) is halted by the controller ("stopped").
+        halted = (final.outcome == CODE_MAX_MOVES) & (moves < budget)
         codes = np.where(halted, CODE_STOPPED, final.outcome)
         score = scores(both.primary.start_distance_cm / 100.0, final.final_distance_cm / 100.0)
         distance, name = final.final_distance_cm, "primary+secondary"

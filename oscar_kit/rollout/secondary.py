@@ -15,7 +15,9 @@ evaluation, the secondary takes over when the primary stops or has made its move
 that ends illegal or in a collision ends the trial and the secondary does not run (its result
 there is that outcome, 0 moves and score 0). With ``handover="always"``, as the evolution's
 ``TrialRunner``, the secondary also starts from the last legal configuration of a primary that
-was refused a move.
+was refused a move. A hand-over gate (``handover_within_cm``, *beyond the paper*) keeps the
+secondary out of trials the primary ended that far or farther from the target: those end where
+the primary ended.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from oscar_kit.controller import PRIMARY_STEP_DEG
+from oscar_kit.controller import PRIMARY_STEP_DEG, check_handover_gate
 from oscar_kit.errors import check_choice
 from oscar_kit.network import ControllerNetwork
 from oscar_kit.reach.rules import ReachRules
@@ -77,6 +79,7 @@ def handoff(
     rules: ReachRules | None = None,
     *,
     handover: Handover = "stopped",
+    handover_within_cm: float | None = None,
 ) -> tuple[BatchResult, TrialBatch, BoolArray]:
     """Run the primary on every trial under ``rules`` (the primary hand-mode rules if omitted).
 
@@ -85,17 +88,21 @@ def handoff(
         stream, if they carry one: :meth:`TrialBatch.continued
         <oscar_kit.rollout.base.TrialBatch.continued>`), and whether the secondary takes over
         on each (``"stopped"``: the primary stopped or made all its moves; ``"always"``: every
-        trial).
+        trial; either only where the primary ended less than ``handover_within_cm`` from the
+        target, if given).
 
     Raises:
         UnknownName: ``handover`` is not one of :data:`HANDOVERS`.
+        InvalidArgument: ``handover_within_cm`` is not a number > 0 or ``None``.
     """
     check_choice("handover", handover, HANDOVERS)
+    gate = check_handover_gate(handover_within_cm)
     w_in, w_out = _matrices(primary)
     result = backend.run_rules(w_in, w_out, trials, ReachRules() if rules is None else rules)
     over = (result.outcome == CODE_STOPPED) | (result.outcome == CODE_MAX_MOVES)
     if handover == "always":
         over = np.ones(len(trials), dtype=bool)
+    over &= result.final_distance_cm < gate
     return result, trials.continued(result.final_q, result.moves), over
 
 
@@ -109,6 +116,7 @@ def run_secondary(
     *,
     primary_rules: ReachRules | None = None,
     handover: Handover = "stopped",
+    handover_within_cm: float | None = None,
 ) -> SecondaryResult:
     """Run the fixed ``primary`` on each trial, then secondary network *i* from where it ended.
 
@@ -123,6 +131,9 @@ def run_secondary(
             omitted, and a primary network's own ``full_step_at``).
         handover: ``"stopped"`` (the secondary runs where the primary stopped or made all its
             moves) or ``"always"`` (also after a refused move); see the module docstring.
+        handover_within_cm: The hand-over gate [cm]: the secondary runs only where the
+            primary ended less than this from the target (``None``: wherever ``handover``
+            says; *beyond the paper*).
     """
     rules = ReachRules.secondary() if rules is None else rules
     if primary_rules is None:
@@ -134,7 +145,14 @@ def run_secondary(
     # One trial of both stages' moves, as TwoStageController runs them: under sensor noise the
     # secondary reads on in it, the noise after the primary's moves.
     trials = trials.as_trials_of(primary_rules.max_moves + rules.max_moves)
-    first, starts, over = handoff(backend, primary, trials, primary_rules, handover=handover)
+    first, starts, over = handoff(
+        backend,
+        primary,
+        trials,
+        primary_rules,
+        handover=handover,
+        handover_within_cm=handover_within_cm,
+    )
     rows = np.flatnonzero(over)
     part = backend.run_rules(wi[rows], wo[rows], starts.take(rows), rules)
     # Trials the primary ended: that outcome, no secondary moves, score 0 from where it ended.
@@ -154,4 +172,10 @@ def run_secondary(
     return SecondaryResult(first, second, over, starts)
 
 
-__all__ = ["HANDOVERS", "Handover", "SecondaryResult", "handoff", "run_secondary"]
+__all__ = [
+    "HANDOVERS",
+    "Handover",
+    "SecondaryResult",
+    "handoff",
+    "run_secondary",
+]

@@ -261,3 +261,43 @@ def test_the_dense_polish_starts_from_the_same_network_and_may_grow_connections(
     assert np.any(result.best.weights[missing] != 0.0)
     with pytest.raises(InvalidArgument, match="polish_dense must be True or False"):
         _config(polish_dense="yes")
+
+
+def test_a_run_evolved_under_a_shorter_budget_records_the_tasks(robot, tmp_path):
+    """``evolve_moves=30`` evolves exactly as a run of 30-move trials (SANE, the polish and the
+    reflex: training, selection and tests), but its networks record the task's 40 moves, and
+    its final protocol runs them there."""
+    from oscar_kit.rollout.evaluate import evaluate_networks
+
+    stages = {"reflex_generations": 4, "reflex_sensors": "paper_camera", "final_protocol": True}
+    short = EvolutionRun(
+        _config(max_moves=30, **stages), tmp_path / "short", robot=robot, progress=False
+    ).run()
+    evolved = EvolutionRun(
+        _config(evolve_moves=30, **stages), tmp_path / "evolved", robot=robot, progress=False
+    ).run()
+    strip = [{k: v for k, v in r.items() if k != "wall_time_s"} for r in short.history]
+    assert strip == [{k: v for k, v in r.items() if k != "wall_time_s"} for r in evolved.history]
+    for name in ("polish_history.csv", "reflex_history.csv"):
+        a, b = (
+            [row.rsplit(",", 1)[0] for row in (tmp_path / run / name).read_text().splitlines()]
+            for run in ("short", "evolved")
+        )
+        assert a == b and a[0].endswith("sigma")  # all but the last column, wall_time_s
+    assert np.array_equal(short.best.weights, evolved.best.weights)
+    assert short.best.rules.max_moves == 30 and evolved.best.rules.max_moves == 40
+    saved = ControllerNetwork.load(tmp_path / "evolved" / "best.npz")
+    assert saved.rules.max_moves == 40
+    at40 = evaluate_networks(short.best, robot=robot, max_moves=40)
+    assert evolved.final_report is not None and short.final_report is not None
+    assert evolved.final_report.to_dict()["mean_final_distance_cm"] == pytest.approx(
+        at40.mean_final_distance_cm, rel=1e-12
+    )
+    assert short.final_report.mean_final_distance_cm != pytest.approx(
+        at40.mean_final_distance_cm, rel=1e-6
+    )
+    for bad in (0, 2.5, True):
+        with pytest.raises(InvalidArgument, match="evolve_moves"):
+            _config(evolve_moves=bad)
+    with pytest.raises(InvalidArgument, match="evolve_moves"):
+        _config(evolve_moves=30, stage="secondary", primary_path="p.npz")

@@ -112,6 +112,7 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "reflex_popsize": None,
     "reflex_trials": None,
     "reflex_keep": "best",
+    "evolve_moves": None,
 }
 
 
@@ -186,7 +187,14 @@ class EvolutionConfig:
         mode: Collision mode, ``"hand"`` (paper) or ``"full_arm"``.
         params: SANE parameters (design §6 defaults).
         checkpoint_every: Write a checkpoint every this many generations (and at the end).
-        max_moves: Moves per stage per trial.
+        max_moves: Moves per stage per trial: the task's budget, which the run's networks
+            record and its final protocol uses.
+        evolve_moves: The move budget the run evolves under instead (primary stage only):
+            every trial of SANE, the polish and the reflex (training, selection and the
+            per-generation test and validation trials) ends after this many moves, while the
+            networks record ``max_moves`` and are reported under it (*beyond the paper*, whose
+            networks evolve under the task's 40; ``None``: ``max_moves``). A budget below the
+            task's asks for pace, which the long turns need.
         primary_path: The fixed primary network (secondary stage only).
         final_protocol: Evaluate the overall best on the full design §5 protocol at the end.
         workers: Worker processes for the rollouts (1 = batched rollouts in this process).
@@ -317,6 +325,7 @@ class EvolutionConfig:
     params: SANEParams = field(default_factory=SANEParams)
     checkpoint_every: int = 10
     max_moves: int = MAX_MOVES
+    evolve_moves: int | None = None
     primary_path: str | None = None
     final_protocol: bool = True
     workers: int = 1
@@ -376,6 +385,13 @@ class EvolutionConfig:
         _check_integer("polish_popsize", self.polish_popsize, 2)
         if self.reflex_popsize is not None:
             _check_integer("reflex_popsize", self.reflex_popsize, 2)
+        if self.evolve_moves is not None:
+            _check_integer("evolve_moves", self.evolve_moves, 1)
+            if self.stage != "primary":
+                raise InvalidArgument(
+                    "evolve_moves sets the primary stage's evolution budget: it must be None "
+                    f"for the {self.stage} stage, got {self.evolve_moves!r}"
+                )
         if self.reflex_trials is not None:
             _check_integer("reflex_trials", self.reflex_trials, 1)
         for name in ("polish_sigma", "reflex_sigma"):
@@ -548,6 +564,12 @@ class EvolutionConfig:
                 seed=self.seed,
             )
         return layout
+
+    @property
+    def moves_evolved(self) -> int:
+        """The move budget of the run's own trials (:attr:`evolve_moves`, else
+        :attr:`max_moves`)."""
+        return self.max_moves if self.evolve_moves is None else self.evolve_moves
 
     @property
     def rules(self) -> ReachRules:

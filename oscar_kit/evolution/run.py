@@ -367,7 +367,9 @@ class EvolutionRun:
         the run's rollout back-end (the same report as :func:`oscar_kit.evaluate`)."""
         from oscar_kit.rollout.evaluate import evaluate_networks
 
-        rules = self.runner.rules  # the primary's: the secondary runs at its own step limit
+        # The primary's rules (the secondary runs at its own step limit), at the task's move
+        # budget (a run may evolve under another: evolve_moves).
+        rules = self.runner.rules.replace(max_moves=self.config.max_moves)
         if net.stage == "primary":  # the reflex may have turned its sensors (reflex_sensors)
             rules = rules.replace(sensors=net.layout)
         runner = self.runner

@@ -384,7 +384,7 @@ def trial_rules(config: EvolutionConfig, primary: ControllerNetwork | None) -> R
     Raises:
         InvalidArgument: The primary reads another layout, not one that extends the run's.
     """
-    rules = config.rules.replace(step_limit_deg=PRIMARY_STEP_DEG)
+    rules = config.rules.replace(step_limit_deg=PRIMARY_STEP_DEG, max_moves=config.moves_evolved)
     if config.stage != "secondary" or primary is None:
         return rules
     theirs, mine = primary.layout, config.layout

@@ -573,7 +573,8 @@ class EvolutionConfig:
 
     @property
     def rules(self) -> ReachRules:
-        """The evolving stage's trial rules (recorded in every network it saves)."""
+        """The evolving stage's rules as every network it saves records them (its own trials
+        run them with :attr:`moves_evolved` moves)."""
         return ReachRules(
             self.mode,
             self.step_limit_deg,

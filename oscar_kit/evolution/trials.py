@@ -374,8 +374,9 @@ def training_trials(
 
 
 def trial_rules(config: EvolutionConfig, primary: ControllerNetwork | None) -> ReachRules:
-    """The rules of a run's trials, at the primary's step limit: the run's own, except that a
-    secondary stage behind a primary whose layout
+    """The rules of a run's trials, at the primary's step limit and the run's evolution budget
+    (:attr:`~oscar_kit.evolution.config.EvolutionConfig.moves_evolved`): the run's own, except
+    that a secondary stage behind a primary whose layout
     :meth:`~oscar_kit.world.layout.SensorLayout.extends` the stage's sensors runs under the
     primary's layout (a two-stage controller reads one layout), with the run's noise
     settings; its networks read the first of those sensors, their own

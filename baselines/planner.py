@@ -66,6 +66,14 @@ def sphere_directions(n: int) -> FloatArray:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
+def is_free(robot: Oscar6, checker: CollisionChecker, q_ctrl: FloatArray, base: FloatArray) -> bool:
+    """Whether controlled-joint values ``q_ctrl`` [rad] (the other joints as in ``base``) are
+    within the limits and touch nothing under ``checker``."""
+    q = base.copy()
+    q[list(robot.controlled)] = q_ctrl
+    return bool(robot.within_limits(q)) and not checker.in_collision(q)
+
+
 def free_goals(
     robot: Oscar6,
     checker: CollisionChecker,
@@ -90,16 +98,9 @@ def free_goals(
         the target; ``inf`` with no goals when nothing within ``near_m`` is free).
     """
     solver = ElbowArmIK(robot) if ik is None else ik
-    ctrl = list(robot.controlled)
 
     def free(point: FloatArray) -> list[FloatArray]:
-        out = []
-        for q in solver.solutions(point):
-            full = base_q.copy()
-            full[ctrl] = q
-            if robot.within_limits(full) and not checker.in_collision(full):
-                out.append(q)
-        return out
+        return [q for q in solver.solutions(point) if is_free(robot, checker, q, base_q)]
 
     goals = free(target)
     if goals:
@@ -273,11 +274,6 @@ class PlannerController:
             self._checkers[key] = CollisionChecker(self.robot, scene, mode=mode)
         return self._checkers[key]
 
-    def _free(self, checker: CollisionChecker, q_ctrl: FloatArray, base: FloatArray) -> bool:
-        q = base.copy()
-        q[self._ctrl] = q_ctrl
-        return bool(self.robot.within_limits(q)) and not checker.in_collision(q)
-
     def _plan(
         self,
         checker: CollisionChecker,
@@ -307,7 +303,7 @@ class PlannerController:
         n = len(self._ctrl)
 
         def valid(state: Any) -> bool:
-            return self._free(checker, np.array([state[i] for i in range(n)]), start_q)
+            return is_free(self.robot, checker, np.array([state[i] for i in range(n)]), start_q)
 
         setup.setStateValidityChecker(valid)
         info = setup.getSpaceInformation()
